@@ -1,0 +1,6 @@
+#!/usr/bin/env bash
+# Configures and builds cohort (Release) into ./build; extra arguments go to cmake.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cmake -S "$root" -B "$root/build" -G Ninja -DCMAKE_BUILD_TYPE=Release "$@" >/dev/null
+cmake --build "$root/build" -j"$(nproc)"
