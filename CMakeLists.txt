@@ -22,6 +22,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(PUGIXML REQUIRED IMPORTED_TARGET pugixml)
 find_package(fmt REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
+find_package(Ceres REQUIRED)
 
 # model/: what a body is (no solver libraries, no files of trials)
 file(GLOB COHORT_MODEL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/model/*.cpp)
@@ -38,7 +39,8 @@ else()
 endif()
 target_link_libraries(cohort_solvers INTERFACE cohort_model)
 if(COHORT_SOLVERS_SOURCES)
-  target_link_libraries(cohort_solvers PUBLIC cohort_model)
+  # solver libraries appear only here (DESIGN.md §1)
+  target_link_libraries(cohort_solvers PUBLIC cohort_model PRIVATE Ceres::ceres)
 endif()
 
 # pipeline/: file formats, manifest, scheduler, store, command line
