@@ -99,7 +99,8 @@ struct SplineSmoothing {
     smoothing_parameter,  ///< p = value (see SplineFit::p for its definition)
     gcv,                  ///< p minimizes the generalized cross-validation function (mode 2)
     error_variance,       ///< the error variance is `value`: p minimizes the predicted mean
-                          ///< squared error RSS/n - value*(2*tr(I-A)/n - 1) (mode 3)
+                          ///< squared error RSS/n - value*(2*tr(I-A)/n - 1) (mode 3; value 0
+                          ///< gives interpolation)
     residual_dof,         ///< tr(I - A) = value, in [0, n - half_order] (mode 4)
   };
   /// Which criterion picks p. Default: GCV.
@@ -135,7 +136,11 @@ struct SplineFit {
 };
 
 /// Woltring's natural smoothing spline of degree 2*half_order-1 through (x, y): x strictly
-/// increasing, n >= 2*half_order. Throws std::invalid_argument on bad arguments.
+/// increasing, n >= 2*half_order. p has GCVSPL's meaning, and for gcv / error_variance it is found
+/// as GCVSPL does (from a start p, steps of 2 downhill to a bracket, then golden section to a
+/// relative width of 1e-6): the local minimum found matches GCVSPL's unless the criterion has two
+/// minima close to the start. O(n half_order^2) per trial p. Throws std::invalid_argument on bad
+/// arguments; a search that ends at its p limits says so in SplineFit::message.
 SplineFit gcv_smooth(int half_order, const std::vector<double>& x, const std::vector<double>& y,
                      const SplineSmoothing& how = {});
 
