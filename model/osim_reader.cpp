@@ -538,7 +538,7 @@ class Reader {
   }
 
   void infer_motion(int coordinate, MotionType t) {
-    if (!motion_given_[coordinate]) model_.coordinates[coordinate].motion = t;
+    model_.coordinates[coordinate].motion = t;  // the joint decides, as in OpenSim 4
   }
 
   void build_mobilizer(const pugi::xml_node& jn, Joint& j) {
@@ -618,6 +618,7 @@ class Reader {
         axes.push_back(a);
       }
     std::set<int> used;
+    bool explicit_function[6] = {false, false, false, false, false, false};
     for (std::size_t k = 0; k < axes.size(); ++k) {
       const pugi::xml_node a = axes[k];
       int i = -1;
@@ -644,6 +645,7 @@ class Reader {
         if (tag == "coordinates" || tag == "axis" || tag == "function") continue;
         f = parse_function(doc_, c);
       }
+      explicit_function[i] = f != nullptr;
       if (!f) f = ax.coordinate >= 0 ? make_linear(1, 0) : make_constant(0);
       ax.function = f;
       const double len = axis.norm();
@@ -654,7 +656,6 @@ class Reader {
         axis /= len;
       }
       ax.axis = axis;
-      if (ax.coordinate >= 0) infer_motion(ax.coordinate, i < 3 ? MotionType::Rotational : MotionType::Translational);
     }
     // every joint coordinate must move something
     for (int k : j.coordinates) {
@@ -665,6 +666,24 @@ class Reader {
                                  "' is used by none of its TransformAxis");
     }
     // axes are used as written (normalized), as OpenSim does for files of Version >= 10901
+    // motion types as OpenSim's CustomJoint::constructCoordinates derives them (the file's
+    // motion_type is not used since 3.x): an axis whose function is a LinearFunction of slope
+    // ±1 makes the coordinate Rotational (axes 1-3) or Translational (4-6), later axes winning;
+    // any other function makes it Coupled unless a pure axis already decided
+    for (int k : j.coordinates) {
+      enum { Undefined, Rot, Trans, Coup } mt = Undefined;
+      for (int i = 0; i < 6; ++i) {
+        if (j.axes[i].coordinate != k || !explicit_function[i]) continue;
+        const Function& f = *j.axes[i].function;
+        const double slope = f.eval(0).df;
+        if (f.type() == "LinearFunction" && (slope == 1.0 || slope == -1.0)) mt = i < 3 ? Rot : Trans;
+        else if (mt == Undefined) mt = Coup;
+      }
+      Coordinate& c = model_.coordinates[k];
+      if (mt == Rot) c.motion = MotionType::Rotational;
+      else if (mt == Trans) c.motion = MotionType::Translational;
+      else if (mt == Coup) c.motion = MotionType::Coupled;
+    }
   }
 
   // ---- wrap objects, markers -------------------------------------------------------------

@@ -10,13 +10,14 @@
 
 #include "model/error.hpp"
 #include "model/osim_reader.hpp"
+#include "pipeline/run_tool.hpp"
 
 namespace cohort {
 
 namespace {
 
 std::string range_text(const Coordinate& c) {
-  const bool deg = c.motion != MotionType::Translational;
+  const bool deg = c.motion == MotionType::Rotational;
   const double k = deg ? 180.0 / M_PI : 1.0;
   return fmt::format("[{:.4g}, {:.4g}] {}", c.range_min * k, c.range_max * k, deg ? "deg" : "m");
 }
@@ -63,7 +64,7 @@ int inspect_model(const char* path, std::ostream& out, std::ostream& err) {
     if (c.clamped) flags += " clamped";
     if (c.locked) flags += " locked";
     if (c.prescribed) flags += " prescribed";
-    const bool deg = c.motion != MotionType::Translational;
+    const bool deg = c.motion == MotionType::Rotational;
     out << fmt::format("  {:<24} {:<13} default {:.4g} {}  range {}{}\n", c.name, to_string(c.motion),
                        c.default_value * (deg ? 180.0 / M_PI : 1.0), deg ? "deg" : "m", range_text(c), flags);
   }
@@ -109,6 +110,14 @@ int run_cli(int argc, char** argv) {
   auto* inspect = app.add_subcommand("inspect", "what a model holds: bodies, joints, coordinates, markers, muscles, forces, constraints");
   inspect->add_option("MODEL", model_path, "an OpenSim model file (.osim)")->required();
 
+  std::string setup_path;
+  RunToolOptions rt;
+  auto* run_tool_cmd = app.add_subcommand(
+      "run-tool", "run one OpenSim setup file (InverseKinematicsTool, InverseDynamicsTool), like opensim-cmd run-tool");
+  run_tool_cmd->add_option("SETUP", setup_path, "the setup file (.xml)")->required();
+  run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
+  run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -116,6 +125,20 @@ int run_cli(int argc, char** argv) {
     return code == 0 ? 0 : 2;
   }
   if (*inspect) return inspect_model(model_path.c_str(), std::cout, std::cerr);
+  if (*run_tool_cmd) {
+    rt.log = &std::cerr;
+    try {
+      const RunToolReport rep = run_tool(setup_path, rt);
+      for (const auto& f : rep.outputs) std::cout << "wrote " << f << "\n";
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort run-tool: " << e.what() << "\n";
+      return 2;
+    } catch (const std::exception& e) {
+      std::cerr << "cohort run-tool: " << e.what() << "\n";
+      return 1;
+    }
+  }
   return 2;
 }
 

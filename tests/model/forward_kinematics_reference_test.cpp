@@ -43,7 +43,7 @@ TEST(ForwardKinematicsReference, Gait2354SyntheticMarkersWithinOneMillimetre) {
     Eigen::VectorXd q(m.nq());
     for (int i = 0; i < m.nq(); ++i) {
       const double v = ik.data(k, col[i]);
-      q[i] = m.coordinates[i].motion == MotionType::Translational ? v : v * M_PI / 180.0;
+      q[i] = m.coordinates[i].motion == MotionType::Rotational ? v * M_PI / 180.0 : v;  // as OpenSim: only Rotational in degrees
     }
     forward_kinematics(m, ws, q);
     compute_markers(m, ws);

@@ -110,7 +110,7 @@ TEST(InverseKinematics, OpenSimGait2354SyntheticMarkers) {
   for (int i = 0; i < m.nq(); ++i) {
     const int col = stdmot.column(m.coordinates[i].name);
     ASSERT_GE(col, 0);
-    const bool rot = m.coordinates[i].motion != MotionType::Translational;
+    const bool rot = m.coordinates[i].motion == MotionType::Rotational;
     double s = 0;
     for (Eigen::Index f = 0; f < res.q.rows(); ++f) {
       const double d = res.q(f, i) * (rot ? 180 / M_PI : 1.0) - stdmot.data(f, col);

@@ -1,0 +1,28 @@
+#pragma once
+// `cohort run-tool SETUP.xml`: runs one OpenSim setup file as `opensim-cmd run-tool` does
+// (DESIGN.md §4). Paths inside the setup resolve against its folder; `out_dir` sends every
+// output there instead; `model` fills an empty <model_file/> (the GUI convention).
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+namespace cohort {
+
+struct RunToolOptions {
+  std::string out_dir;  ///< "" to write where the setup says
+  std::string model;    ///< "" to use the setup's model_file
+  std::ostream* log = nullptr;  ///< progress and warnings (nullptr: silent)
+};
+
+/// What a run produced.
+struct RunToolReport {
+  std::string tool;                    ///< InverseKinematicsTool, ...
+  std::vector<std::string> outputs;    ///< files written
+  std::vector<std::string> warnings;
+  double seconds = 0;                  ///< wall time of the solve (without reading/writing)
+};
+
+/// Runs the setup; throws InputError on bad input (exit code 2 at the command line).
+RunToolReport run_tool(const std::string& setup_path, const RunToolOptions& options);
+
+}  // namespace cohort
