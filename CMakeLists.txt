@@ -23,6 +23,11 @@ pkg_check_modules(PUGIXML REQUIRED IMPORTED_TARGET pugixml)
 find_package(fmt REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(Ceres REQUIRED)
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+find_package(SUNDIALS REQUIRED)
+find_package(SQLite3 REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(OpenMP REQUIRED)
 
 # model/: what a body is (no solver libraries, no files of trials)
 file(GLOB COHORT_MODEL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/model/*.cpp)
@@ -40,13 +45,15 @@ endif()
 target_link_libraries(cohort_solvers INTERFACE cohort_model)
 if(COHORT_SOLVERS_SOURCES)
   # solver libraries appear only here (DESIGN.md §1)
-  target_link_libraries(cohort_solvers PUBLIC cohort_model PRIVATE Ceres::ceres)
+  target_link_libraries(cohort_solvers PUBLIC cohort_model PRIVATE Ceres::ceres PkgConfig::IPOPT
+                        SUNDIALS::cvode SUNDIALS::nvecserial)
 endif()
 
 # pipeline/: file formats, manifest, scheduler, store, command line
 file(GLOB COHORT_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
 add_library(cohort_pipeline STATIC ${COHORT_PIPELINE_SOURCES})
-target_link_libraries(cohort_pipeline PUBLIC cohort_solvers cohort_model CLI11::CLI11)
+target_link_libraries(cohort_pipeline PUBLIC cohort_solvers cohort_model CLI11::CLI11 SQLite::SQLite3
+                      tomlplusplus::tomlplusplus OpenMP::OpenMP_CXX)
 target_compile_definitions(cohort_pipeline PUBLIC COHORT_VERSION="${PROJECT_VERSION}")
 
 add_executable(cohort app/main.cpp)

@@ -1,6 +1,7 @@
 #include "solvers/inverse_kinematics.hpp"
 
 #include <ceres/ceres.h>
+#include <ceres/tiny_solver.h>
 
 #include <chrono>
 #include <cmath>
@@ -89,7 +90,7 @@ class FrameCost final : public ceres::CostFunction {
         residuals[r + 2] = e.z();
         if (jac) {
           point_jacobian(model_, ws_, mk.body, p, Jp_);
-          J.middleRows(r, 3).noalias() = sw * Jp_ * T_;
+          chain(Jp_, sw, J.middleRows(r, 3));
         }
       }
       r += 3;
@@ -122,7 +123,8 @@ class FrameCost final : public ceres::CostFunction {
       if (jac) {
         point_jacobian(model_, ws_, pc->body1, p1, Jp_);
         point_jacobian(model_, ws_, pc->body2, p2, Jp2_);
-        J.middleRows(r, 3).noalias() = sc * (Jp_ - Jp2_) * T_;
+        Jp_ -= Jp2_;
+        chain(Jp_, sc, J.middleRows(r, 3));
       }
       r += 3;
     }
@@ -132,6 +134,17 @@ class FrameCost final : public ceres::CostFunction {
   const std::vector<int>& free() const { return free_; }
 
  private:
+  // rows of d(residual)/dx from d(residual)/dq: a column gather when nothing is eliminated,
+  // else the product with T = dq/dx
+  template <class Out>
+  void chain(const Eigen::MatrixXd& Jq, double scale, Out&& out) const {
+    if (eliminated_.empty()) {
+      for (std::size_t i = 0; i < free_.size(); ++i) out.col(static_cast<Eigen::Index>(i)) = scale * Jq.col(free_[i]);
+    } else {
+      out.noalias() = scale * Jq * T_;
+    }
+  }
+
   const Model& model_;
   const std::vector<IKMarkerTask>& markers_;
   const std::vector<IKCoordinateTask>& ctasks_;
@@ -146,6 +159,28 @@ class FrameCost final : public ceres::CostFunction {
   mutable Workspace ws_;
   mutable Eigen::VectorXd q_;
   mutable Eigen::MatrixXd T_, Jp_, Jp2_;
+};
+
+// The same residuals for Ceres' TinySolver (dense Levenberg-Marquardt without bounds and
+// with almost no overhead), used for the warm-started frames.
+struct TinyFrameCost {
+  typedef double Scalar;
+  enum { NUM_RESIDUALS = Eigen::Dynamic, NUM_PARAMETERS = Eigen::Dynamic };
+  const FrameCost* cost = nullptr;
+  mutable Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> J;
+  int NumResiduals() const { return cost->num_residuals(); }
+  int NumParameters() const { return cost->parameter_block_sizes()[0]; }
+  bool operator()(const double* x, double* residuals, double* jacobian) const {
+    double* jr = nullptr;
+    if (jacobian) {
+      J.resize(NumResiduals(), NumParameters());
+      jr = J.data();
+    }
+    const double* params[1] = {x};
+    if (!cost->Evaluate(params, residuals, jacobian ? &jr : nullptr)) return false;
+    if (jacobian) Eigen::Map<Eigen::MatrixXd>(jacobian, NumResiduals(), NumParameters()) = J;
+    return true;
+  }
 };
 
 // A Ceres problem over one set of free coordinates, reused frame after frame.
@@ -212,6 +247,35 @@ struct InverseKinematicsSolver::Impl {
     }
   }
 
+  // a warm-started frame: TinySolver first; Ceres with bounds when it fails or leaves a range
+  double run_fast(Stage& s, Eigen::VectorXd& q, const Eigen::VectorXd& targets, int frame, int& iterations,
+                  bool& converged) {
+    const auto& free = s.cost->free();
+    Eigen::VectorXd x(free.size());
+    for (std::size_t i = 0; i < free.size(); ++i) x[i] = q[free[i]];
+    s.cost->set_frame(&q, &targets, frame);
+    TinyFrameCost f;
+    f.cost = s.cost;
+    ceres::TinySolver<TinyFrameCost> tiny;
+    tiny.options.max_num_iterations = opt.max_iterations;
+    tiny.options.gradient_tolerance = 1e-14;
+    tiny.options.parameter_tolerance = 1e-2 * opt.accuracy;
+    tiny.options.function_tolerance = 1e-16;
+    const auto summary = tiny.Solve(f, &x);
+    iterations += summary.iterations;
+    bool ok = summary.status != ceres::TinySolver<TinyFrameCost>::HIT_MAX_ITERATIONS && x.allFinite();
+    for (std::size_t i = 0; ok && i < free.size(); ++i) {
+      const Coordinate& c = model.coordinates[free[i]];
+      if (c.clamped && (x[i] < c.range_min || x[i] > c.range_max)) ok = false;
+    }
+    if (!ok) return run_stage(s, q, targets, frame, iterations, converged);
+    converged = true;
+    Eigen::VectorXd qn;
+    s.cost->expand(x.data(), qn, false);
+    q = qn;
+    return summary.final_cost;
+  }
+
   double run_stage(Stage& s, Eigen::VectorXd& q, const Eigen::VectorXd& targets, int frame, int& iterations, bool& converged) {
     const auto& free = s.cost->free();
     for (std::size_t i = 0; i < free.size(); ++i) {
@@ -246,7 +310,8 @@ struct InverseKinematicsSolver::Impl {
     }
     bool conv = false;
     Eigen::VectorXd q_a = q;
-    double cost = run_stage(full, q_a, targets, frame, st.iterations, conv);
+    double cost = robust ? run_stage(full, q_a, targets, frame, st.iterations, conv)
+                         : run_fast(full, q_a, targets, frame, st.iterations, conv);
     if (robust && have_root) {
       // second start: fit the root joint alone from the same pose, then everything
       Eigen::VectorXd q_b = q;
