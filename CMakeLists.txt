@@ -12,6 +12,14 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(COHORT_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(COHORT_BUILD_BENCHMARKS "Build the Google Benchmark programs in bench/" OFF)
 
+# a regular expression of source files to leave out of the build (work in progress elsewhere)
+set(COHORT_SOURCE_EXCLUDE "" CACHE STRING "regex of sources to leave out")
+macro(cohort_filter var)
+  if(COHORT_SOURCE_EXCLUDE)
+    list(FILTER ${var} EXCLUDE REGEX "${COHORT_SOURCE_EXCLUDE}")
+  endif()
+endmacro()
+
 # where the OpenSim reference data lives (../shared next to the repository)
 set(COHORT_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "folder holding reference/opensim")
 
@@ -31,12 +39,14 @@ find_package(OpenMP REQUIRED)
 
 # model/: what a body is (no solver libraries, no files of trials)
 file(GLOB COHORT_MODEL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/model/*.cpp)
+cohort_filter(COHORT_MODEL_SOURCES)
 add_library(cohort_model STATIC ${COHORT_MODEL_SOURCES})
 target_include_directories(cohort_model PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(cohort_model PUBLIC Eigen3::Eigen PkgConfig::PUGIXML fmt::fmt)
 
 # solvers/: one file per stage algorithm
 file(GLOB COHORT_SOLVERS_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/*.cpp)
+cohort_filter(COHORT_SOLVERS_SOURCES)
 if(COHORT_SOLVERS_SOURCES)
   add_library(cohort_solvers STATIC ${COHORT_SOLVERS_SOURCES})
 else()
@@ -49,12 +59,19 @@ if(COHORT_SOLVERS_SOURCES)
                         SUNDIALS::cvode SUNDIALS::nvecserial)
 endif()
 
+# the default parameter set is built into the program (config/default.toml)
+file(READ ${CMAKE_SOURCE_DIR}/config/default.toml COHORT_DEFAULT_TOML)
+file(WRITE ${CMAKE_BINARY_DIR}/generated/default_parameters.inc "R\"cohort_toml(${COHORT_DEFAULT_TOML})cohort_toml\"\n")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/config/default.toml)
+
 # pipeline/: file formats, manifest, scheduler, store, command line
 file(GLOB COHORT_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
+cohort_filter(COHORT_PIPELINE_SOURCES)
 add_library(cohort_pipeline STATIC ${COHORT_PIPELINE_SOURCES})
 target_link_libraries(cohort_pipeline PUBLIC cohort_solvers cohort_model CLI11::CLI11 SQLite::SQLite3
                       tomlplusplus::tomlplusplus OpenMP::OpenMP_CXX)
 target_compile_definitions(cohort_pipeline PUBLIC COHORT_VERSION="${PROJECT_VERSION}")
+target_include_directories(cohort_pipeline PRIVATE ${CMAKE_BINARY_DIR}/generated)
 
 add_executable(cohort app/main.cpp)
 target_link_libraries(cohort PRIVATE cohort_pipeline)
@@ -66,6 +83,7 @@ if(COHORT_BUILD_TESTS)
   include(GoogleTest)
   foreach(area model pipeline solvers)
     file(GLOB _tests CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/${area}/*_test.cpp)
+    cohort_filter(_tests)
     if(_tests)
       add_executable(${area}_tests ${_tests} ${CMAKE_SOURCE_DIR}/tests/test_support.cpp)
       target_link_libraries(${area}_tests PRIVATE cohort_pipeline GTest::gtest GTest::gtest_main)
