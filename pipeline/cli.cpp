@@ -7,10 +7,20 @@
 #include <iostream>
 #include <map>
 #include <sstream>
+#include <cstdio>
+#include <map>
 
 #include "model/error.hpp"
 #include "model/osim_reader.hpp"
+#include "pipeline/batch.hpp"
+#include "pipeline/manifest.hpp"
 #include "pipeline/run_tool.hpp"
+#include "pipeline/stats.hpp"
+#include "pipeline/sto.hpp"
+#include "pipeline/store.hpp"
+
+#include <filesystem>
+#include <unistd.h>
 
 namespace cohort {
 
@@ -118,6 +128,47 @@ int run_cli(int argc, char** argv) {
   run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
   run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
 
+  // the batch service (DESIGN.md §4)
+  std::string manifest_path, db_arg, shard_arg;
+  int workers = 0;
+  auto* run_cmd = app.add_subcommand("run", "run every trial of a manifest that is not done yet");
+  run_cmd->add_option("MANIFEST", manifest_path, "the experiment manifest (.toml)")->required();
+  run_cmd->add_option("--workers", workers, "parallel workers (default: the number of cores)");
+  run_cmd->add_option("--shard", shard_arg, "I/N: run only this deterministic share of the subjects (0 <= I < N)");
+  run_cmd->add_option("--db", db_arg, "the results database (default: <output>/results.db)");
+  bool rerun_failed = false;
+  std::vector<std::string> rerun_trials;
+  auto* rerun_cmd = app.add_subcommand("rerun", "run again the trials that failed, or named trials");
+  rerun_cmd->add_option("MANIFEST", manifest_path, "the experiment manifest (.toml)")->required();
+  auto* f_opt = rerun_cmd->add_flag("--failed", rerun_failed, "every trial whose latest result failed");
+  auto* t_opt = rerun_cmd->add_option("--trial", rerun_trials, "SUBJECT/TRIAL (repeatable)");
+  f_opt->excludes(t_opt);
+  rerun_cmd->add_option("--workers", workers, "parallel workers (default: the number of cores)");
+  rerun_cmd->add_option("--db", db_arg, "the results database (default: <output>/results.db)");
+  std::string target;
+  auto* status_cmd = app.add_subcommand("status", "one line per trial: state, stage, reason");
+  status_cmd->add_option("MANIFEST_OR_DB", target, "a manifest (.toml) or a results database")->required();
+  status_cmd->add_option("--db", db_arg, "the results database of the manifest (default: <output>/results.db)");
+  std::string by;
+  bool csv = false;
+  auto* stats_cmd = app.add_subcommand("stats", "quality (and EMG-validation) statistics of a results database");
+  stats_cmd->add_option("DB", target, "the results database")->required();
+  stats_cmd->add_option("--by", by, "group by muscle, subject, condition or trial");
+  stats_cmd->add_flag("--csv", csv, "comma-separated output");
+  std::string sql;
+  auto* query_cmd = app.add_subcommand("query", "a read-only SQL query on a results database");
+  query_cmd->add_option("DB", target, "the results database")->required();
+  query_cmd->add_option("SQL", sql, "the query")->required();
+  query_cmd->add_flag("--csv", csv, "comma-separated output");
+  std::string trial_key, out_dir;
+  auto* export_cmd = app.add_subcommand("export", "a trial's results as OpenSim .sto/.mot files");
+  export_cmd->add_option("DB", target, "the results database")->required();
+  export_cmd->add_option("TRIAL", trial_key, "SUBJECT/TRIAL")->required();
+  export_cmd->add_option("--out", out_dir, "the folder to write into")->required();
+
+  std::string command_line;
+  for (int i = 0; i < argc; ++i) command_line += (i ? " " : "") + std::string(argv[i]);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -125,6 +176,121 @@ int run_cli(int argc, char** argv) {
     return code == 0 ? 0 : 2;
   }
   if (*inspect) return inspect_model(model_path.c_str(), std::cout, std::cerr);
+  if (*run_cmd || *rerun_cmd) {
+    if (*rerun_cmd && !rerun_failed && rerun_trials.empty()) {
+      std::cerr << "cohort rerun: give --failed or --trial SUBJECT/TRIAL\n";
+      return 2;
+    }
+    BatchOptions bo;
+    bo.workers = workers;
+    bo.db = db_arg;
+    bo.command = command_line;
+    bo.progress = &std::cerr;
+    bo.terminal = isatty(2);
+    if (*rerun_cmd) {
+      bo.select = rerun_failed ? BatchOptions::Select::Failed : BatchOptions::Select::Named;
+      bo.trials = rerun_trials;
+    }
+    if (!shard_arg.empty()) {
+      int i = -1, n = -1;
+      if (std::sscanf(shard_arg.c_str(), "%d/%d", &i, &n) != 2 || n < 1 || i < 0 || i >= n) {
+        std::cerr << "cohort run: --shard must be I/N with 0 <= I < N, not '" << shard_arg << "'\n";
+        return 2;
+      }
+      bo.shard = std::make_pair(i, n);
+    }
+    try {
+      const Manifest m = load_manifest(manifest_path);
+      const BatchSummary s = run_experiment(m, bo);
+      std::cout << fmt::format("{}: {} trials, {} run ({} done, {} failed), {} already done; {:.2f} s; results in {}\n",
+                               m.name, s.total, s.selected, s.done, s.failed, s.skipped, s.wall_s, s.db);
+      for (const auto& f : s.failures) std::cout << "  failed " << f << "\n";
+      return s.failed ? 1 : 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort " << (*run_cmd ? "run" : "rerun") << ": " << e.what() << "\n";
+      return 2;
+    }
+  }
+  if (*status_cmd) {
+    try {
+      std::string db = target;
+      std::vector<TrialSpec> listed;
+      if (std::filesystem::path(target).extension() == ".toml") {
+        const Manifest m = load_manifest(target);
+        BatchOptions bo;
+        bo.db = db_arg;
+        db = database_path(m, bo);
+        listed = m.trials;
+      }
+      std::vector<TrialStatus> st;
+      if (std::filesystem::exists(db)) {
+        Store store(db, false);
+        st = store.status();
+      } else if (listed.empty()) {
+        throw InputError(db, 0, "the results database does not exist");
+      }
+      std::map<std::string, TrialStatus> by_key;
+      for (const auto& s : st) by_key[s.subject + "/" + s.trial] = s;
+      std::vector<std::vector<std::string>> rows;
+      std::map<std::string, int> counts;
+      auto add = [&](const std::string& key, const TrialStatus* s) {
+        const std::string state = s ? s->status : "pending";
+        ++counts[state];
+        rows.push_back({key, state, s ? s->stage : "", s && s->wall_s > 0 ? fmt::format("{:.2f}", s->wall_s) : "",
+                        s ? s->error : ""});
+      };
+      if (!listed.empty()) {
+        for (const auto& t : listed) {
+          const auto it = by_key.find(t.key());
+          add(t.key(), it == by_key.end() ? nullptr : &it->second);
+        }
+      } else {
+        for (const auto& s : st) add(s.subject + "/" + s.trial, &s);
+      }
+      write_rows({"trial", "state", "stage", "wall_s", "reason"}, rows, false, std::cout);
+      std::string line;
+      for (const auto& [k, n] : counts) line += fmt::format("{}{} {}", line.empty() ? "" : ", ", n, k);
+      std::cout << rows.size() << " trials: " << line << "\n";
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort status: " << e.what() << "\n";
+      return 2;
+    }
+  }
+  if (*stats_cmd || *query_cmd || *export_cmd) {
+    const char* name = *stats_cmd ? "stats" : *query_cmd ? "query" : "export";
+    try {
+      if (!std::filesystem::exists(target)) throw InputError(target, 0, "the results database does not exist");
+      Store store(target, false);
+      if (*stats_cmd) return write_stats(store, by, csv, std::cout, std::cerr) ? 0 : 1;
+      if (*query_cmd) {
+        std::vector<std::string> cols;
+        std::vector<std::vector<std::string>> rows;
+        try {
+          store.query(sql, cols, rows);
+        } catch (const std::runtime_error& e) {
+          if (dynamic_cast<const InputError*>(&e)) throw;
+          throw InputError(target, 0, e.what());
+        }
+        write_rows(cols, rows, csv, std::cout);
+        return 0;
+      }
+      const auto slash = trial_key.find('/');
+      if (slash == std::string::npos) throw InputError(target, 0, "TRIAL must be SUBJECT/TRIAL, not '" + trial_key + "'");
+      const auto series = store.series(trial_key.substr(0, slash), trial_key.substr(slash + 1));
+      if (series.empty()) throw InputError(target, 0, "no done result for trial " + trial_key);
+      std::filesystem::create_directories(out_dir);
+      for (const auto& s : series) {
+        const std::string p = (std::filesystem::path(out_dir) / s.file).string();
+        write_sto(s.table, p);
+        std::cout << "wrote " << p << "\n";
+      }
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort " << name << ": " << e.what() << "\n";
+      return 2;
+    }
+  }
   if (*run_tool_cmd) {
     rt.log = &std::cerr;
     try {

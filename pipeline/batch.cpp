@@ -1,0 +1,387 @@
+#include "pipeline/batch.hpp"
+
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <omp.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cerrno>
+#include <cstring>
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <ostream>
+
+#include "model/error.hpp"
+#include "model/osim_reader.hpp"
+#include "pipeline/external_loads.hpp"
+#include "pipeline/sha256.hpp"
+#include "pipeline/stages.hpp"
+#include "pipeline/sto.hpp"
+#include "pipeline/store.hpp"
+#include "pipeline/trc.hpp"
+
+namespace cohort {
+
+namespace fs = std::filesystem;
+
+int shard_of(const std::string& subject, int n) {
+  // FNV-1a: stable across machines and versions
+  std::uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : subject) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return static_cast<int>(h % static_cast<std::uint64_t>(n));
+}
+
+std::string database_path(const Manifest& m, const BatchOptions& o) {
+  std::string db = o.db.empty() ? (fs::path(m.output) / "results.db").string() : o.db;
+  if (o.shard) db += fmt::format(".shard-{}-of-{}", o.shard->first, o.shard->second);
+  return db;
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// the identity of a trial's inputs: every file it reads, the subject's model, its time range
+std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::string& model_path) {
+  std::string s;
+  auto add = [&](const std::string& label, const std::string& path) {
+    if (path.empty()) return;
+    s += label + "=" + (fs::exists(path) ? sha256_file(path) : std::string("missing")) + "\n";
+  };
+  add("model", model_path);
+  add("markers", t.markers);
+  add("external_loads", t.external_loads);
+  if (!t.external_loads.empty() && fs::exists(t.external_loads)) {
+    try {
+      add("external_loads_data", read_external_loads(t.external_loads).datafile_path);
+    } catch (const InputError&) {
+      s += "external_loads_data=unreadable\n";
+    }
+  }
+  add("emg", t.emg);
+  if (t.time) s += fmt::format("time={} {}\n", t.time->first, t.time->second);
+  s += "stages=";
+  for (const auto& st : m.stages) s += st + ",";
+  return sha256(s);
+}
+
+struct SubjectModel {
+  std::shared_ptr<const Model> model;
+  std::string path;
+  std::string error;
+};
+
+class Progress {
+ public:
+  Progress(std::ostream* out, bool terminal, int total) : out_(out), terminal_(terminal), total_(total), t0_(Clock::now()) {}
+  void stage(const std::string& trial, const std::string& stage) {
+    if (!out_ || !terminal_) return;
+    std::lock_guard<std::mutex> lock(m_);
+    current_[trial] = stage;
+    draw();
+  }
+  void finished(const std::string& trial, const TrialOutcome& o) {
+    if (!out_) return;
+    std::lock_guard<std::mutex> lock(m_);
+    current_.erase(trial);
+    ++finished_;
+    if (!o.ok) ++failed_;
+    if (terminal_) {
+      if (!o.ok) *out_ << "\r\033[K" << trial << " failed at " << o.stage << ": " << o.error << "\n";
+      draw();
+      if (finished_ == total_) *out_ << "\n";
+    } else {
+      std::string stages;
+      for (const auto& s : o.stages) stages += fmt::format("{}{} {:.2f} s", stages.empty() ? "" : ", ", s.stage, s.wall_s);
+      if (o.ok)
+        *out_ << fmt::format("[{}/{}] {} done in {:.2f} s ({}){}\n", finished_, total_, trial, o.wall_s, stages, eta());
+      else
+        *out_ << fmt::format("[{}/{}] {} failed at {}: {}{}\n", finished_, total_, trial, o.stage, o.error, eta());
+    }
+    out_->flush();
+  }
+
+ private:
+  std::string eta() const {
+    if (finished_ == 0 || finished_ == total_) return "";
+    const double left = since(t0_) / finished_ * (total_ - finished_);
+    return fmt::format(", ETA {:.0f} s", left);
+  }
+  void draw() {
+    std::string cur;
+    for (const auto& [t, s] : current_) {
+      if (cur.size() > 60) {
+        cur += " ...";
+        break;
+      }
+      cur += (cur.empty() ? "" : "  ") + t + ":" + s;
+    }
+    *out_ << fmt::format("\r\033[K[{}/{}] {} failed | {}{}", finished_, total_, failed_, cur, eta());
+    out_->flush();
+  }
+  std::ostream* out_;
+  bool terminal_;
+  int total_, finished_ = 0, failed_ = 0;
+  Clock::time_point t0_;
+  std::map<std::string, std::string> current_;
+  std::mutex m_;
+};
+
+// everything a trial needs from the experiment, read once
+struct Shared {
+  const Manifest* manifest = nullptr;
+  std::vector<IKTaskSpec> ik_tasks;
+  std::string ik_task_source;
+};
+
+void record_quality(TrialOutcome& o, const std::string& metric, double value, double threshold) {
+  if (!std::isfinite(value)) return;
+  o.quality.push_back({metric, value, threshold, value <= threshold});
+}
+
+// the chain of one trial; every exception ends it as failed at the stage it came from
+TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model, Progress& progress) {
+  const Manifest& m = *sh.manifest;
+  const ParameterSet& P = m.parameters;
+  TrialOutcome o;
+  const auto t_trial = Clock::now();
+  const std::string key = t.key();
+  const bool write_files = P.boolean("run", "write_files");
+  const fs::path dir = fs::path(m.output) / t.subject / t.id;
+  auto write = [&](const Table& table, const std::string& stage, const std::string& file) {
+    o.series.push_back({stage, file, table});
+    if (!write_files) return;
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    if (ec) throw InputError(dir.string(), 0, "cannot create the trial's output folder: " + ec.message());
+    write_sto(table, (dir / file).string());
+  };
+  std::string stage;
+  auto warn = [&](const std::string& w) { o.warnings.push_back(w); };
+  try {
+    IkStageOutput ik;
+    if (m.has_stage("ik")) {
+      stage = "ik";
+      progress.stage(key, stage);
+      const auto t0 = Clock::now();
+      const MarkerTable trc = read_trc(t.markers);
+      IkStageInput in;
+      in.model = &model;
+      in.markers = &trc;
+      in.tasks = sh.ik_tasks;
+      in.task_source = sh.ik_task_source;
+      in.time_range = t.time;
+      in.options.accuracy = P.number("ik", "accuracy");
+      in.options.max_iterations = static_cast<int>(P.number("ik", "max_iterations"));
+      in.options.robust_first_frame = P.boolean("ik", "robust_first_frame");
+      ik = run_ik_stage(in, warn);
+      int iterations = 0;
+      for (const auto& f : ik.result.frames) iterations += f.iterations;
+      write(ik.motion, "ik", "ik.mot");
+      write(ik.errors, "ik", "ik_marker_errors.sto");
+      o.stages.push_back({"ik", ik.result.status == InverseKinematicsResult::Status::Success ? "done" : "done",
+                          iterations, since(t0), ik.result.message});
+      record_quality(o, "ik_marker_error_max_m", ik.worst_max, P.number("quality", "marker_error_max_m"));
+      record_quality(o, "ik_marker_error_rms_m", ik.worst_rms, P.number("quality", "marker_error_rms_m"));
+    }
+    if (m.has_stage("id")) {
+      stage = "id";
+      progress.stage(key, stage);
+      const auto t0 = Clock::now();
+      std::optional<ExternalLoads> loads;
+      if (!t.external_loads.empty()) loads = read_external_loads(t.external_loads);
+      Table coords = ik.motion;
+      coords.file = (dir / "ik.mot").string();
+      IdStageInput in;
+      in.model = &model;
+      in.coordinates = &coords;
+      in.loads = loads ? &*loads : nullptr;
+      in.lowpass_cutoff_hz = P.number("id", "lowpass_cutoff_hz");
+      in.time_range = t.time;
+      in.forces_to_exclude = P.strings("id", "forces_to_exclude");
+      const IdStageOutput id = run_id_stage(in, warn);
+      write(id.generalized_forces, "id", "id.sto");
+      o.stages.push_back({"id", "done", 0, since(t0), id.result.message});
+      if (loads) {
+        const Residuals r = root_residuals(model, id);
+        const double weight = model.total_mass() * model.gravity.norm();
+        if (std::isfinite(r.force) && r.peak_external_force > 0)
+          record_quality(o, "id_residual_force_fraction", r.force / r.peak_external_force,
+                         P.number("quality", "residual_force_fraction"));
+        if (std::isfinite(r.moment) && r.com_height > 0)
+          record_quality(o, "id_residual_moment_fraction", r.moment / (weight * r.com_height),
+                         P.number("quality", "residual_moment_fraction"));
+      }
+    }
+    o.ok = true;
+    o.stage = stage;
+  } catch (const std::exception& e) {
+    o.ok = false;
+    o.stage = stage;
+    o.error = e.what();
+    o.stages.push_back({stage, "failed", 0, 0, e.what()});
+  }
+  o.wall_s = since(t_trial);
+  return o;
+}
+
+class DatabaseLock {
+ public:
+  explicit DatabaseLock(const std::string& db) {
+    const std::string path = db + ".lock";
+    fd_ = ::open(path.c_str(), O_RDWR | O_CREAT, 0644);
+    if (fd_ < 0) throw InputError(path, 0, "cannot create the database's lock file: " + std::string(strerror(errno)));
+    if (flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      ::close(fd_);
+      throw InputError(db, 0, "another cohort run is writing this database; wait for it or use another --db");
+    }
+  }
+  ~DatabaseLock() {
+    flock(fd_, LOCK_UN);
+    ::close(fd_);
+  }
+
+ private:
+  int fd_ = -1;
+};
+
+}  // namespace
+
+BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
+  const auto t_run = Clock::now();
+  BatchSummary sum;
+  std::error_code ec;
+  fs::create_directories(m.output, ec);
+  if (ec) throw InputError(m.output, 0, "cannot create the output folder: " + ec.message());
+  sum.db = database_path(m, opt);
+  if (fs::path(sum.db).has_parent_path()) fs::create_directories(fs::path(sum.db).parent_path(), ec);
+  if (::access(fs::path(sum.db).parent_path().empty() ? "." : fs::path(sum.db).parent_path().c_str(), W_OK) != 0)
+    throw InputError(sum.db, 0, "the database's folder is not writable");
+  DatabaseLock lock(sum.db);
+  Store store(sum.db, true);
+
+  // the tasks of the shared parameter set
+  Shared sh;
+  sh.manifest = &m;
+  if (const std::string ts = m.parameters.path("ik", "task_set"); !ts.empty()) {
+    const SetupFile f(ts);
+    pugi::xml_node holder = std::string(f.node().name()) == "IKTaskSet" ? f.node() : f.node().child("IKTaskSet");
+    if (!holder) throw InputError(ts, 0, "parameters.ik.task_set names a file without an <IKTaskSet>");
+    sh.ik_tasks = read_ik_tasks(f, holder);
+    sh.ik_task_source = ts;
+  }
+
+  const long long ps = store.parameter_set(m.parameters.sha256(), m.parameters.text());
+  store.clear_stale_running();
+  const long long run_id = store.begin_run(ps, m.sha256, opt.workers, opt.command);
+  sum.run_id = run_id;
+
+  // subjects and trials of this shard
+  std::map<std::string, long long> subject_ids;
+  std::map<std::string, SubjectModel> models;
+  for (const auto& s : m.subjects) {
+    if (opt.shard && shard_of(s.id, opt.shard->second) != opt.shard->first) continue;
+    const std::string model_path = s.model.empty() ? m.model : s.model;
+    subject_ids[s.id] = store.subject(s.id, s.mass_kg, s.height_m, model_path);
+    models[s.id].path = model_path;
+  }
+  struct Job {
+    const TrialSpec* spec;
+    long long trial_id;
+    std::string inputs;
+  };
+  std::vector<Job> jobs;
+  std::map<std::string, bool> named;
+  for (const auto& n : opt.trials) named[n] = false;
+  std::map<std::string, std::string> latest;  // S/T -> status of the latest run under this set
+  if (opt.select == BatchOptions::Select::Failed)
+    for (const auto& st : store.status(ps)) latest[st.subject + "/" + st.trial] = st.status;
+  for (const auto& t : m.trials) {
+    if (!subject_ids.count(t.subject)) continue;
+    ++sum.total;
+    const std::string inputs = inputs_sha256(m, t, models[t.subject].path);
+    const long long tid = store.trial(subject_ids[t.subject], t.id, inputs, t.condition);
+    bool run = false;
+    switch (opt.select) {
+      case BatchOptions::Select::Pending:
+        run = !store.is_done(tid, ps, inputs);
+        break;
+      case BatchOptions::Select::Failed:
+        run = latest.count(t.key()) && latest[t.key()] == "failed";
+        break;
+      case BatchOptions::Select::Named:
+        if (named.count(t.key())) {
+          named[t.key()] = true;
+          run = true;
+        }
+        break;
+    }
+    if (run) jobs.push_back({&t, tid, inputs});
+    else ++sum.skipped;
+  }
+  for (const auto& [n, found] : named)
+    if (!found) throw InputError(m.path, 0, "--trial " + n + ": no such trial in the manifest (expected SUBJECT/TRIAL)");
+  sum.selected = static_cast<int>(jobs.size());
+
+  // subject models, once each, shared read-only by the subject's trials
+  for (const auto& j : jobs) {
+    SubjectModel& sm = models[j.spec->subject];
+    if (sm.model || !sm.error.empty()) continue;
+    try {
+      sm.model = std::make_shared<const Model>(read_osim(sm.path));
+    } catch (const std::exception& e) {
+      sm.error = e.what();
+    }
+  }
+
+  Progress progress(opt.progress, opt.terminal, sum.selected);
+  const int workers = opt.workers > 0 ? opt.workers : omp_get_num_procs();
+  std::mutex summary_mutex;
+  const int n = static_cast<int>(jobs.size());
+#pragma omp parallel for schedule(dynamic, 1) num_threads(workers)
+  for (int i = 0; i < n; ++i) {
+    const Job& j = jobs[i];
+    const SubjectModel& sm = models[j.spec->subject];
+    TrialOutcome o;
+    long long tr = 0;
+    try {
+      tr = store.start_trial(j.trial_id, run_id, ps, j.inputs);
+      if (!sm.model) {
+        o.ok = false;
+        o.stage = "model";
+        o.error = sm.error;
+      } else {
+        o = run_trial(sh, *j.spec, *sm.model, progress);
+      }
+      store.finish_trial(tr, o);
+    } catch (const std::exception& e) {
+      // the store itself failed (disk full, database gone): the trial stays absent
+      o.ok = false;
+      o.stage = "store";
+      o.error = e.what();
+    }
+    progress.finished(j.spec->key(), o);
+    std::lock_guard<std::mutex> lock(summary_mutex);
+    if (o.ok) {
+      ++sum.done;
+    } else {
+      ++sum.failed;
+      sum.failures.push_back(j.spec->key() + ": " + o.stage + ": " + o.error);
+    }
+  }
+  store.finish_run(run_id);
+  sum.store_s = store.busy_seconds();
+  sum.wall_s = since(t_run);
+  return sum;
+}
+
+}  // namespace cohort
