@@ -24,6 +24,9 @@ endmacro()
 set(COHORT_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "folder holding reference/opensim")
 
 add_compile_options(-Wall -Wextra)
+# only the shared libraries a binary really uses: faster process start-up (run-tool is often
+# called once per trial by scripts)
+add_link_options(LINKER:--as-needed)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PkgConfig REQUIRED)

@@ -202,8 +202,9 @@ int run_cli(int argc, char** argv) {
     try {
       const Manifest m = load_manifest(manifest_path);
       const BatchSummary s = run_experiment(m, bo);
-      std::cout << fmt::format("{}: {} trials, {} run ({} done, {} failed), {} already done; {:.2f} s; results in {}\n",
-                               m.name, s.total, s.selected, s.done, s.failed, s.skipped, s.wall_s, s.db);
+      std::cout << fmt::format(
+          "{}: {} trials, {} run ({} done, {} failed), {} already done; {:.2f} s ({:.3f} s in the store); results in {}\n",
+          m.name, s.total, s.selected, s.done, s.failed, s.skipped, s.wall_s, s.store_s, s.db);
       for (const auto& f : s.failures) std::cout << "  failed " << f << "\n";
       return s.failed ? 1 : 0;
     } catch (const InputError& e) {
