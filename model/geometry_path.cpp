@@ -1,0 +1,938 @@
+// Muscle paths: active points, wrapping (GeometryPath::applyWrapObjects, WrapCylinder::wrapLine),
+// length, lengthening speed and moment arms. See geometry_path.hpp.
+#include "model/geometry_path.hpp"
+
+#include <cmath>
+#include <limits>
+
+#include "model/kinematics.hpp"
+
+namespace cohort {
+
+namespace {
+
+constexpr double kEps = std::numeric_limits<double>::epsilon();
+
+// WrapObject::WrapAction
+enum WrapCode { kInsideRadius = -1, kNoWrap = 0, kWrapped = 1, kMandatoryWrap = 2 };
+
+// quadrant -> (axis, sign); sign 0 for "all" (WrapObject::extendFinalizeFromProperties)
+void quadrant_of(const std::string& q, int& axis, int& sign) {
+  axis = 0;
+  sign = 0;
+  if (q == "-x" || q == "-X") { axis = 0; sign = -1; }
+  else if (q == "x" || q == "+x" || q == "X" || q == "+X") { axis = 0; sign = 1; }
+  else if (q == "-y" || q == "-Y") { axis = 1; sign = -1; }
+  else if (q == "y" || q == "+y" || q == "Y" || q == "+Y") { axis = 1; sign = 1; }
+  else if (q == "-z" || q == "-Z") { axis = 2; sign = -1; }
+  else if (q == "z" || q == "+z" || q == "Z" || q == "+Z") { axis = 2; sign = 1; }
+}
+
+int dsign(double a) { return a >= 0.0 ? 1 : -1; }
+
+// WrapMath helpers (OpenSim/Simulation/Wrap/WrapMath.*)
+double normalize_or_zero(const Vec3& a, Vec3& r) {
+  const double mag = a.norm();
+  if (mag >= kEps) r = a / mag;
+  else r.setZero();
+  return mag;
+}
+
+double distance_sq_point_to_line(const Vec3& point, const Vec3& line_pt, const Vec3& line) {
+  const Vec3 d = line_pt - point;
+  const Vec3 n = line.normalized();
+  return (d - d.dot(n) * n).squaredNorm();
+}
+
+void closest_point_on_line(const Vec3& pt, const Vec3& line_pt, const Vec3& line, Vec3& closest, double& t) {
+  Vec3 v1 = pt - line_pt, v2 = line;
+  const double mag = normalize_or_zero(v1, v1);
+  const double mag2 = normalize_or_zero(v2, v2);
+  t = v1.dot(v2) * mag;
+  closest = line_pt + t * v2;
+  t = t / mag2;
+}
+
+bool intersect_lines(const Vec3& p1, const Vec3& p2, const Vec3& p3, const Vec3& p4, Vec3& pint1, double& s,
+                     Vec3& pint2, double& t) {
+  Vec3 vec1 = p2 - p1;
+  const double mag1 = normalize_or_zero(vec1, vec1);
+  Vec3 vec2 = p4 - p3;
+  const double mag2 = normalize_or_zero(vec2, vec2);
+  const Vec3 cross = vec1.cross(vec2);
+  const double denom = cross.squaredNorm();
+  if (std::abs(denom) <= 0.0000000000002) {
+    s = t = std::numeric_limits<double>::quiet_NaN();
+    return false;
+  }
+  Mat3 m;
+  m.row(0) = (p3 - p1).transpose();
+  m.row(1) = vec1.transpose();
+  m.row(2) = cross.transpose();
+  t = m.determinant() / denom;
+  pint2 = p3 + t * vec2;
+  m.row(1) = vec2.transpose();
+  s = m.determinant() / denom;
+  pint1 = p1 + s * vec1;
+  s /= mag1;
+  t /= mag2;
+  return true;
+}
+
+bool intersect_segment_plane(const Vec3& pt1, const Vec3& pt2, const Vec3& plane, double d, Vec3& inter) {
+  constexpr double kLineEps = 0.00001;
+  const Vec3 vec = pt2 - pt1;
+  const double dot = vec.dot(plane);
+  if (std::abs(dot) < kLineEps) return false;
+  const double t = (-d - plane.dot(pt1)) / dot;
+  if (t < -kLineEps || t > 1.0 + kLineEps) return false;
+  inter = pt1 + t * vec;
+  return true;
+}
+
+struct WrapOut {
+  Vec3 r1 = Vec3::Zero(), r2 = Vec3::Zero();  // tangent points (wrap frame)
+  double length = 0;                          // over the surface
+};
+
+// WrapCylinder::_adjust_tangent_point
+bool adjust_tangent_point(const Vec3& pt1, const Vec3& dn, Vec3& r1, const Vec3& w1) {
+  constexpr double kTangency = 0.1 * M_PI / 180.0;
+  Vec3 pr = r1 - pt1, rw = w1 - r1;
+  normalize_or_zero(pr, pr);
+  normalize_or_zero(rw, rw);
+  const double alpha = std::acos(pr.dot(dn));
+  const double omega = std::acos(rw.dot(dn));
+  if (std::abs(alpha - omega) <= kTangency) return false;
+  Vec3 p1a, w1a, p1w1_int, p1aw1a_int;
+  double t, s1, s2;
+  closest_point_on_line(pt1, r1, dn, p1a, t);
+  closest_point_on_line(w1, r1, dn, w1a, t);
+  intersect_lines(pt1, w1, p1a, w1a, p1w1_int, s1, p1aw1a_int, s2);
+  r1 += 1.5 * (p1aw1a_int - r1);
+  return true;
+}
+
+// WrapCylinder::_make_spiral_path: the surface length, with the tangency adjustment that OpenSim
+// performs when the path has more than one wrap (or visualization is on).
+void make_spiral_path(double radius, const Vec3& a1, const Vec3& a2, bool long_wrap, bool single_wrap,
+                      WrapOut& w) {
+  const Vec3 p0 = Vec3::Zero(), dn = Vec3::UnitZ();
+  const double sense = long_wrap ? -1.0 : 1.0;
+  int iterations = 0;
+  for (;;) {
+    Vec3 r1a, r2a;
+    double t;
+    closest_point_on_line(w.r1, p0, dn, r1a, t);
+    closest_point_on_line(w.r2, p0, dn, r2a, t);
+    const double axial = (r2a - r1a).dot(dn);
+    const Vec3 uu = w.r1 - r1a, vv = w.r2 - r2a;
+    double theta = std::atan2(uu.cross(vv).dot(dn), uu.dot(vv));
+    if (long_wrap) theta = 2.0 * M_PI - theta;
+    const double x = radius * theta, y = axial;
+    w.length = std::sqrt(x * x + y * y);
+    if (single_wrap) return;
+    auto spiral = [&](double s) -> Vec3 {
+      const double ang = sense * s * theta, c = std::cos(ang), sn = std::sin(ang);
+      Mat3 R;
+      R << c, -sn, 0, sn, c, 0, 0, 0, 1;
+      return R * w.r1 + dn * (s * axial);
+    };
+    int segments = static_cast<int>(w.length / 0.002);
+    if (segments < 1) segments = 1;
+    bool restarted = false;
+    for (int i = 0; i < segments; ++i) {
+      const double s = static_cast<double>(i) / segments;
+      if (i == 1 && iterations < 100) {
+        const Vec3 wp = spiral(s);
+        const bool adj1 = adjust_tangent_point(a1, dn, w.r1, wp);
+        const Vec3 wp2 = spiral(1.0 - s);
+        const bool adj2 = adjust_tangent_point(a2, dn, w.r2, wp2);
+        if (adj1 || adj2) {
+          ++iterations;
+          restarted = true;
+          break;
+        }
+      }
+    }
+    if (!restarted) return;
+  }
+}
+
+// WrapCylinder::wrapLine in the cylinder's frame (axis z through the origin).
+int wrap_cylinder(const WrapObject& wo, const Vec3& a1, const Vec3& a2, bool single_wrap, WrapOut& w) {
+  const double radius = wo.radius, r2 = radius * radius;
+  int axis, sign;
+  quadrant_of(wo.quadrant, axis, sign);
+  const bool constrained = sign != 0;
+  const Vec3 p0 = Vec3::Zero(), dn = Vec3::UnitZ();
+  int code = kWrapped;
+  bool far_side = false, long_wrap = false;
+
+  if (distance_sq_point_to_line(a1, p0, dn) < r2 || distance_sq_point_to_line(a2, p0, dn) < r2) return kInsideRadius;
+
+  const Vec3 cyl_start(0, 0, -0.5 * wo.length), cyl_end(0, 0, 0.5 * wo.length);
+  Vec3 near12, near00;
+  double t12, t00;
+  intersect_lines(a1, a2, cyl_start, cyl_end, near12, t12, near00, t00);
+  if (!constrained) {
+    if ((near12 - near00).squaredNorm() < r2 && t12 > 0.0 && t12 < 1.0) code = kMandatoryWrap;
+    else return kNoWrap;
+  }
+
+  // the four tangent points of the lines from each end to the cylinder
+  Vec3 p11, p22, r1a, r1b, r2a, r2b;
+  double t;
+  closest_point_on_line(a1, p0, dn, p11, t);
+  closest_point_on_line(a2, p0, dn, p22, t);
+  auto tangents = [&](const Vec3& a, const Vec3& pa, Vec3& ra, Vec3& rb) {
+    Vec3 vv = a - pa;
+    const double pdist = normalize_or_zero(vv, vv);
+    const double sin_theta = radius / pdist;
+    double dist = radius * sin_theta;
+    const Vec3 pp = pa + dist * vv;
+    dist = std::sqrt(r2 - dist * dist);
+    const Vec3 uu = dn.cross(vv);
+    ra = pp + dist * uu;
+    rb = pp - dist * uu;
+    return pdist;
+  };
+  const double p11_dist = tangents(a1, p11, r1a, r1b);
+  const double p22_dist = tangents(a2, p22, r2a, r2b);
+
+  if (constrained) {
+    if (dsign(a1[axis]) == sign || dsign(a2[axis]) == sign) {
+      if ((near12 - near00).squaredNorm() < r2 && t12 > 0.0 && t12 < 1.0) code = kMandatoryWrap;
+      else if (dsign(a1[axis]) != dsign(a2[axis]) && dsign(near12[axis]) != sign) code = kWrapped;
+      else return kNoWrap;
+    }
+    const Vec3 r1am = r1a - p11, r1bm = r1b - p11, r2am = r2a - p22, r2bm = r2b - p22;
+    const double alpha = std::acos(r1am.dot(r2bm) / (r1am.norm() * r2bm.norm()));
+    const double beta = std::acos(r1bm.dot(r2am) / (r1bm.norm() * r2am.norm()));
+    const bool r1a_in = dsign(r1a[axis]) == sign, r1b_in = dsign(r1b[axis]) == sign;
+    if (r1a_in && r1b_in) {
+      if (dsign(r2a[axis]) == sign) {
+        w.r1 = r1b; w.r2 = r2a; far_side = !(alpha > beta);
+      } else {
+        w.r1 = r1a; w.r2 = r2b; far_side = alpha > beta;
+      }
+    } else if (r1a_in && !r1b_in) {
+      w.r1 = r1a; w.r2 = r2b; far_side = alpha > beta;
+    } else if (!r1a_in && r1b_in) {
+      w.r1 = r1b; w.r2 = r2a; far_side = !(alpha > beta);
+    } else {
+      if (dsign(r2a[axis]) == sign) {
+        w.r1 = r1b; w.r2 = r2a; far_side = !(alpha > beta);
+      } else if (dsign(r2b[axis]) == sign) {
+        w.r1 = r1a; w.r2 = r2b; far_side = alpha > beta;
+      } else if (alpha > beta) {
+        w.r1 = r1a; w.r2 = r2b; far_side = true;
+      } else {
+        w.r1 = r1b; w.r2 = r2a; far_side = true;
+      }
+    }
+    const Vec3 sum_musc = (w.r1 - a1) + (w.r2 - a2);
+    const Vec3 sum_r = (w.r1 - p11) + (w.r2 - p22);
+    if (sum_r.dot(sum_musc) < 0.0) long_wrap = true;
+  } else {
+    Vec3 r1am = r1a - p11, r1bm = r1b - p11, r2am = r2a - p22, r2bm = r2b - p22;
+    normalize_or_zero(r1am, r1am);
+    normalize_or_zero(r1bm, r1bm);
+    normalize_or_zero(r2am, r2am);
+    normalize_or_zero(r2bm, r2bm);
+    const double d1 = r1am.dot(r2am), d2 = r1am.dot(r2bm), d3 = r1bm.dot(r2am), d4 = r1bm.dot(r2bm);
+    if (d1 > d2 && d1 > d3 && d1 > d4) { w.r1 = r1a; w.r2 = r2a; }
+    else if (d2 > d3 && d2 > d4) { w.r1 = r1a; w.r2 = r2b; }
+    else if (d3 > d4) { w.r1 = r1b; w.r2 = r2a; }
+    else { w.r1 = r1b; w.r2 = r2b; }
+  }
+
+  // the apex: where the plane through both ends touches the cylinder on the wrapping side
+  const double tmid = p11_dist / (p11_dist + p22_dist);
+  const Vec3 mpt = a1 + tmid * (a2 - a1);
+  Vec3 axispt;
+  closest_point_on_line(mpt, p0, dn, axispt, t);
+  Vec3 l1 = a1 - axispt, l2 = a2 - axispt;
+  normalize_or_zero(l1, l1);
+  normalize_or_zero(l2, l2);
+  Vec3 plane_normal = l1.cross(l2).normalized();
+  normalize_or_zero(plane_normal, plane_normal);
+  Vec3 vert1 = dn.cross(plane_normal), vert2 = plane_normal.cross(dn);
+  normalize_or_zero(vert1, vert1);
+  normalize_or_zero(vert2, vert2);
+  const Vec3 apex1 = axispt + radius * vert1, apex2 = axispt + radius * vert2;
+  const double dist1 = (mpt - apex1).squaredNorm(), dist2 = (mpt - apex2).squaredNorm();
+  const Vec3 apex = far_side ? (dist1 < dist2 ? apex2 : apex1) : (dist1 < dist2 ? apex1 : apex2);
+
+  // slide the tangent points along the axis into the plane through both ends and the apex
+  Vec3 uu = a1 - apex, vv = a2 - apex;
+  normalize_or_zero(uu, uu);
+  normalize_or_zero(vv, vv);
+  plane_normal = uu.cross(vv).normalized();
+  const double d = -a1.dot(plane_normal);
+  const Vec3 s1a = w.r1 - 10.0 * dn, s2a = w.r2 - 10.0 * dn, s1b = w.r1 + 10.0 * dn, s2b = w.r2 + 10.0 * dn;
+  Vec3 r1p, r2p, tmp;
+  const bool r1_inter = intersect_segment_plane(s1a, s1b, plane_normal, d, r1p);
+  const bool r2_inter = intersect_segment_plane(s2a, s2b, plane_normal, d, r2p);
+  if (r1_inter) {
+    closest_point_on_line(r1p, p11, p22, tmp, t);
+    if ((tmp - p22).squaredNorm() < (p11 - p22).squaredNorm()) w.r1 = r1p;
+  }
+  if (r2_inter) {
+    closest_point_on_line(r2p, p11, p22, tmp, t);
+    if ((tmp - p11).squaredNorm() < (p22 - p11).squaredNorm()) w.r2 = r2p;
+  }
+
+  // both tangent points beyond the cylinder's ends: no wrap
+  const double half = wo.length / 2.0;
+  if ((w.r1[2] < -half || w.r1[2] > half) && (w.r2[2] < -half || w.r2[2] > half)) return kNoWrap;
+
+  make_spiral_path(radius, a1, a2, long_wrap, single_wrap, w);
+  return code;
+}
+
+// ---- WrapEllipsoid (OpenSim/Simulation/Wrap/WrapEllipsoid.cpp) -----------------------------
+
+constexpr double kRoundoff = 0.0000000000002;
+bool equal_within_error(double a, double b) { return std::abs(a - b) <= kRoundoff; }
+double sqr(double x) { return x * x; }
+
+// WrapEllipsoid::closestPointToEllipse: the point (x, y) of the ellipse (a, b) nearest (u, v)
+double closest_point_to_ellipse(double a, double b, double u, double v, double* x, double* y) {
+  const double a2 = a * a, b2 = b * b, u2 = u * u, v2 = v * v;
+  const double a2u2 = a2 * u2, b2v2 = b2 * v2;
+  const bool near_x = equal_within_error(0.0, u), near_y = equal_within_error(0.0, v);
+  if (near_x && near_y) {
+    if (a < b) {
+      *x = u < 0.0 ? -a : a;
+      *y = v;
+      return a;
+    }
+    *x = u;
+    *y = v < 0.0 ? -b : b;
+    return b;
+  }
+  if (near_x) {
+    if (a >= b || std::abs(v) >= b - a2 / b) {
+      *x = u;
+      *y = v >= 0 ? b : -b;
+      return std::abs(*y - v);
+    }
+    *y = b2 * v / (b2 - a2);
+    const double dy = *y - v, ydb = *y / b;
+    *x = a * std::sqrt(std::abs(1 - ydb * ydb));
+    return std::sqrt(*x * *x + dy * dy);
+  }
+  if (near_y) {
+    if (b >= a || std::abs(u) >= a - b2 / a) {
+      *x = u >= 0 ? a : -a;
+      *y = v;
+      return std::abs(*x - u);
+    }
+    *x = a2 * u / (a2 - b2);
+    const double dx = *x - u, xda = *x / a;
+    *y = b * std::sqrt(std::abs(1 - xda * xda));
+    return std::sqrt(dx * dx + *y * *y);
+  }
+  double t;
+  if ((u / a) * (u / a) + (v / b) * (v / b) < 1.0) t = 0.0;
+  else t = std::max(a, b) * std::sqrt(u * u + v * v);
+  double P = 0, Q = 0;
+  for (int i = 0; i < 64; ++i) {
+    P = t + a2;
+    const double P2 = P * P;
+    Q = t + b2;
+    const double Q2 = Q * Q;
+    const double f = P2 * Q2 - a2u2 * Q2 - b2v2 * P2;
+    if (std::abs(f) < 1e-09) break;
+    const double fp = 2.0 * (P * Q * (P + Q) - a2u2 * Q - b2v2 * P);
+    t -= f / fp;
+  }
+  *x = a2 * u / P;
+  *y = b2 * v / Q;
+  const double dx = *x - u, dy = *y - v;
+  return std::sqrt(dx * dx + dy * dy);
+}
+
+// WrapEllipsoid::findClosestPoint; `dims` the object's unnormalized radii (special-case choice)
+double find_closest_point(const Vec3& dims, double a, double b, double c, double u, double v, double w, double* x,
+                          double* y, double* z, int special = -1) {
+  if (special < 0) {
+    const double uvw[3] = {u, v, w};
+    double min_sum = std::numeric_limits<double>::infinity();
+    for (int i = 0; i < 3; ++i) {
+      if (!equal_within_error(0.0, uvw[i])) continue;
+      double sum = 0;
+      for (int j = 0; j < 3; ++j)
+        if (j != i) sum += dims[j];
+      if (min_sum > sum) {
+        special = i;
+        min_sum = sum;
+      }
+    }
+  }
+  if (special == 0) {
+    *x = u;
+    return closest_point_to_ellipse(b, c, v, w, y, z);
+  }
+  if (special == 1) {
+    *y = v;
+    return closest_point_to_ellipse(c, a, w, u, z, x);
+  }
+  if (special == 2) {
+    *z = w;
+    return closest_point_to_ellipse(a, b, u, v, x, y);
+  }
+  const double a2 = a * a, b2 = b * b, c2 = c * c;
+  const double a2u2 = a2 * u * u, b2v2 = b2 * v * v, c2w2 = c2 * w * w;
+  double t;
+  if ((u / a) * (u / a) + (v / b) * (v / b) + (w / c) * (w / c) < 1.0) t = 0.0;
+  else t = std::max(a, std::max(b, c)) * std::sqrt(u * u + v * v + w * w);
+  for (int i = 0; i < 64; ++i) {
+    const double P = t + a2, P2 = P * P, Q = t + b2, Q2 = Q * Q, R = t + c2, R2 = R * R;
+    const double f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2;
+    if (std::abs(f) < 1e-09) {
+      *x = a2 * u / P;
+      *y = b2 * v / Q;
+      *z = c2 * w / R;
+      const double dx = *x - u, dy = *y - v, dz = *z - w;
+      return std::sqrt(dx * dx + dy * dy + dz * dz);
+    }
+    const double PQ = P * Q, PR = P * R, QR = Q * R, PQR = P * Q * R;
+    const double fp = 2.0 * (PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q));
+    t -= f / fp;
+  }
+  return -1.0;
+}
+
+// WrapEllipsoid::calcTangentPoint: slides r1 within the plane (vs, vs4) until the line from p1
+// touches the ellipsoid there (a damped Gauss-Newton on four residuals)
+void calc_tangent_point(double p1e, Vec3& r1, const Vec3& p1, const Vec3& m, const Vec3& a, const Vec3& vs, double vs4) {
+  constexpr double kTiny = 0.00000001;
+  if (std::abs(p1e) < 0.0001) {
+    r1 = p1;
+    return;
+  }
+  Vec3 nr1;
+  double ee[4], v[4], vt[4] = {0, 0, 0, 0}, diag[4];
+  double alpha = 0.01;
+  auto residuals = [&](double d1) {
+    for (int i = 0; i < 3; ++i) nr1[i] = 2.0 * (r1[i] - m[i]) / sqr(a[i]);
+    ee[0] = vs.dot(r1) + vs4;
+    ee[1] = -1.0;
+    for (int i = 0; i < 3; ++i) ee[1] += sqr((r1[i] - m[i]) / a[i]);
+    ee[2] = nr1.dot(r1) + d1;
+    ee[3] = nr1.dot(p1) + d1;
+    return sqr(ee[0]) + sqr(ee[1]) + sqr(ee[2]) + sqr(ee[3]);
+  };
+  for (int i = 0; i < 3; ++i) nr1[i] = 2.0 * (r1[i] - m[i]) / sqr(a[i]);
+  double d1 = -nr1.dot(r1);
+  double ssqo = residuals(d1), ssq = ssqo;
+  int nit = 0;
+  while (ssq > kTiny && nit < 50) {
+    ++nit;
+    Eigen::Matrix4d dedth;
+    for (int i = 0; i < 3; ++i) {
+      dedth(i, 0) = vs[i];
+      dedth(i, 1) = 2.0 * (r1[i] - m[i]) / sqr(a[i]);
+      dedth(i, 2) = 2.0 * (2.0 * r1[i] - m[i]) / sqr(a[i]);
+      dedth(i, 3) = 2.0 * p1[i] / sqr(a[i]);
+    }
+    dedth(3, 0) = 0.0;
+    dedth(3, 1) = 0.0;
+    dedth(3, 2) = 1.0;
+    dedth(3, 3) = 1.0;
+    Vec3 p1r1 = p1 - r1, p1m = p1 - m;
+    normalize_or_zero(p1r1, p1r1);
+    normalize_or_zero(p1m, p1m);
+    const double pcos = p1r1.dot(p1m);
+    const double dd = pcos > 0.1 ? 1.0 - std::pow(pcos, 100) : 1.0;
+    for (int i = 0; i < 4; ++i) {
+      v[i] = 0.0;
+      for (int j = 0; j < 4; ++j) v[i] -= dedth(i, j) * ee[j];
+    }
+    Eigen::Matrix4d dedth2 = dedth * dedth.transpose();
+    for (int i = 0; i < 4; ++i) diag[i] = dedth2(i, i);
+    int nit2 = 0;
+    while (ssq >= ssqo && nit2 < 1000) {
+      for (int i = 0; i < 4; ++i) dedth2(i, i) = diag[i] * (1.0 + alpha);
+      const Eigen::Matrix4d inv = dedth2.inverse();
+      for (int i = 0; i < 4; ++i) {
+        vt[i] = 0.0;
+        for (int j = 0; j < 4; ++j) vt[i] += dd * inv(i, j) * v[j] / 16.0;
+      }
+      for (int i = 0; i < 3; ++i) r1[i] += vt[i];
+      d1 += vt[3];
+      ssqo = ssq;
+      ssq = residuals(d1);
+      alpha *= 4.0;
+      ++nit2;
+    }
+    alpha /= 8.0;
+    double fakt = 0.5;
+    nit2 = 0;
+    while (ssq <= ssqo && nit2 < 1000) {
+      fakt *= 2.0;
+      for (int i = 0; i < 3; ++i) r1[i] += vt[i] * fakt;
+      d1 += vt[3] * fakt;
+      ssqo = ssq;
+      ssq = residuals(d1);
+      ++nit2;
+    }
+    for (int i = 0; i < 3; ++i) r1[i] -= vt[i] * fakt;
+    d1 -= vt[3] * fakt;
+    ssq = residuals(d1);
+    ssqo = ssq;
+  }
+}
+
+// WrapEllipsoid::CalcDistanceOnEllipsoid: the surface path from r1 to r2 in the plane (vs, vs4),
+// sampled at about 1 mm; its polyline length (normalized units)
+double calc_distance_on_ellipsoid(const Vec3& r1, const Vec3& r2, const Vec3& m, const Vec3& a, const Vec3& vs,
+                                  double vs4, bool far_side, double factor, std::vector<Vec3>& pts) {
+  const double seg = 0.001;
+  const double len = (r1 - r2).norm() / factor;
+  pts.clear();
+  if (len < seg) {
+    pts.push_back(r1);
+    pts.push_back(r2);
+    return len * factor;
+  }
+  int nseg = static_cast<int>(len / seg);
+  if (nseg <= 0) return len;
+  if (nseg > 499) nseg = 499;
+  const int interior = nseg - 1;
+  int imax = 0;
+  for (int i = 1; i < 3; ++i)
+    if (std::abs(vs[i]) > std::abs(vs[imax])) imax = i;
+  Vec3 u = Vec3::Zero();
+  u[imax] = 1.0;
+  const double mu = (-vs.dot(m) - vs4) / vs.dot(u);
+  const Vec3 a0 = m + mu * u;
+  Vec3 ar1 = r1 - a0, ar2 = r2 - a0;
+  normalize_or_zero(ar1, ar1);
+  normalize_or_zero(ar2, ar2);
+  const double phi0 = std::acos(ar1.dot(ar2));
+  const double dphi = far_side ? -(2 * M_PI - phi0) / nseg : phi0 / nseg;
+  Vec3 vsz = ar1.cross(ar2);
+  normalize_or_zero(vsz, vsz);
+  const Vec3 vsy = vsz.cross(ar1);
+  pts.push_back(r1);
+  for (int i = 0; i < interior; ++i) {
+    const double phi = (i + 1) * dphi;
+    // r = R0 * Rphi * ux with R0 = [ar1 vsy vsz]
+    const Vec3 r = std::cos(phi) * ar1 + std::sin(phi) * vsy;
+    Vec3 f1, f2;
+    for (int j = 0; j < 3; ++j) {
+      f1[j] = r[j] / a[j];
+      f2[j] = (a0[j] - m[j]) / a[j];
+    }
+    const double aa = f1.dot(f1), bb = 2.0 * f1.dot(f2), cc = f2.dot(f2) - 1.0;
+    const double mu3 = (-bb + std::sqrt(sqr(bb) - 4.0 * aa * cc)) / (2.0 * aa);
+    pts.push_back(a0 + mu3 * r);
+  }
+  pts.push_back(r2);
+  double length = 0;
+  for (int i = 0; i < nseg; ++i) length += (pts[i + 1] - pts[i]).norm();
+  return length;
+}
+
+// WrapEllipsoid::wrapLine in the ellipsoid's frame
+int wrap_ellipsoid(const WrapObject& wo, const std::string& method, const Vec3& point1, const Vec3& point2, WrapOut& w) {
+  constexpr double kMuBlendMin = 0.7073, kMuBlendMax = 0.9, kSvBoundaryBlend = 0.3;
+  constexpr int kFanSamples = 300;
+  const bool hybrid = method == "hybrid", axial = method == "axial";
+  int axis, sign;
+  quadrant_of(wo.quadrant, axis, sign);
+  const Vec3& dims = wo.dimensions;
+  const double factor = 3.0 / dims.sum();
+  const Vec3 p1 = point1 * factor, p2 = point2 * factor, m = Vec3::Zero(), a = dims * factor;
+  double p1e = -1.0, p2e = -1.0;
+  for (int i = 0; i < 3; ++i) {
+    p1e += sqr((p1[i] - m[i]) / a[i]);
+    p2e += sqr((p2[i] - m[i]) / a[i]);
+  }
+  if (p1e < -0.0001 || p2e < -0.0001) return kInsideRadius;
+  const Vec3 p1p2 = p1 - p2;
+  Vec3 p1m = p1 - m, p2m = p2 - m;
+  normalize_or_zero(p1m, p1m);
+  normalize_or_zero(p2m, p2m);
+  if (std::abs(p1m.dot(p2m) - 1.0) < 0.0001) return kNoWrap;
+  Vec3 f1, f2;
+  for (int i = 0; i < 3; ++i) {
+    f1[i] = p1p2[i] / a[i];
+    f2[i] = (p2[i] - m[i]) / a[i];
+  }
+  const double aa = f1.dot(f1), bb = 2.0 * f1.dot(f2), cc = f2.dot(f2) - 1.0;
+  const double disc = sqr(bb) - 4.0 * aa * cc;
+  if (disc < 0.0) return kNoWrap;
+  const double l1 = (-bb + std::sqrt(disc)) / (2.0 * aa), l2 = (-bb - std::sqrt(disc)) / (2.0 * aa);
+  if (!(0.0 < l1 && l1 < 1.0) || !(0.0 < l2 && l2 < 1.0)) return kNoWrap;
+  Vec3 r1 = p2 + l1 * p1p2, r2 = p2 + l2 * p1p2;
+  const Vec3 r1r2 = r2 - r1;
+  Vec3 mu;
+  normalize_or_zero(p1p2, mu);
+  double t_sv[3][3], t_c1[3][3], t[3];
+  for (int i = 0; i < 3; ++i) {
+    mu[i] = std::abs(mu[i]);
+    t[i] = (m[i] - r1[i]) / r1r2[i];
+    for (int j = 0; j < 3; ++j) t_sv[i][j] = r1[j] + t[i] * r1r2[j];
+    find_closest_point(dims, a[0], a[1], a[2], t_sv[i][0], t_sv[i][1], t_sv[i][2], &t_c1[i][0], &t_c1[i][1],
+                       &t_c1[i][2], i);
+  }
+  int best = 0;
+  for (int i = 1; i < 3; ++i)
+    if (mu[i] > mu[best]) best = i;
+  Vec3 c1 = Vec3::Zero(), sv = Vec3::Zero();
+  double fan_weight = -std::numeric_limits<double>::infinity();
+  if (hybrid || axial) {
+    if (hybrid && mu[best] > kMuBlendMin) {
+      double s = 1.0;
+      if (t[best] < 0.0 || t[best] > 1.0) s = 0.0;
+      else if (t[best] < kSvBoundaryBlend) s = t[best] / kSvBoundaryBlend;
+      else if (t[best] > 1.0 - kSvBoundaryBlend) s = (1.0 - t[best]) / kSvBoundaryBlend;
+      if (s < 1.0) mu[best] = kMuBlendMin + s * (mu[best] - kMuBlendMin);
+    }
+    if (axial || mu[best] > kMuBlendMin)
+      for (int i = 0; i < 3; ++i) {
+        c1[i] = t_c1[best][i];
+        sv[i] = t_sv[best][i];
+      }
+    if (hybrid && mu[best] < kMuBlendMax) {
+      Vec3 v_sum = Vec3::Zero();
+      for (int i = 0; i < 3; ++i) t_sv[2][i] = r1[i] + 0.5 * r1r2[i];
+      for (int i = 1; i < kFanSamples - 1; ++i) {
+        const double tt = static_cast<double>(i) / kFanSamples;
+        for (int j = 0; j < 3; ++j) t_sv[0][j] = r1[j] + tt * r1r2[j];
+        find_closest_point(dims, a[0], a[1], a[2], t_sv[0][0], t_sv[0][1], t_sv[0][2], &t_c1[0][0], &t_c1[0][1],
+                           &t_c1[0][2]);
+        Vec3 v(t_c1[0][0] - t_sv[0][0], t_c1[0][1] - t_sv[0][1], t_c1[0][2] - t_sv[0][2]);
+        normalize_or_zero(v, v);
+        v_sum += v;
+      }
+      normalize_or_zero(v_sum, v_sum);
+      for (int i = 0; i < 3; ++i) t_c1[0][i] = t_sv[2][i] + v_sum[i];
+      if (mu[best] <= kMuBlendMin) {
+        find_closest_point(dims, a[0], a[1], a[2], t_c1[0][0], t_c1[0][1], t_c1[0][2], &c1[0], &c1[1], &c1[2]);
+        for (int i = 0; i < 3; ++i) sv[i] = t_sv[2][i];
+        fan_weight = 1.0;
+      } else {
+        const double tt = (mu[best] - kMuBlendMin) / (kMuBlendMax - kMuBlendMin), omt = 1.0 - tt;
+        find_closest_point(dims, a[0], a[1], a[2], t_c1[0][0], t_c1[0][1], t_c1[0][2], &t_c1[1][0], &t_c1[1][1],
+                           &t_c1[1][2]);
+        for (int i = 0; i < 3; ++i) {
+          t_c1[2][i] = tt * c1[i] + omt * t_c1[1][i];
+          sv[i] = tt * sv[i] + omt * t_sv[2][i];
+        }
+        find_closest_point(dims, a[0], a[1], a[2], t_c1[2][0], t_c1[2][1], t_c1[2][2], &c1[0], &c1[1], &c1[2]);
+        fan_weight = omt;
+      }
+    }
+  } else {  // midpoint
+    sv = r1 + 0.5 * (r2 - r1);
+    find_closest_point(dims, a[0], a[1], a[2], sv[0], sv[1], sv[2], &c1[0], &c1[1], &c1[2]);
+  }
+  bool use_c1 = true;
+  if (axial) use_c1 = t[best] > 0.0 && t[best] < 1.0;
+  if (use_c1) r1 = r2 = c1;
+  if (sign != 0) {
+    const double dist = c1[axis] - m[axis];
+    if (dsign(dist) != sign) {
+      const Vec3 orig_c1 = c1;
+      c1[axis] = -c1[axis];
+      r1 = r2 = c1;
+      if (equal_within_error(fan_weight, -std::numeric_limits<double>::infinity()))
+        fan_weight = 1.0 - (mu[best] - kMuBlendMin) / (kMuBlendMax - kMuBlendMin);
+      if (fan_weight > 1.0) fan_weight = 1.0;
+      if (fan_weight > 0.0) {
+        const double bisection = (orig_c1[axis] + c1[axis]) / 2.0;
+        c1[axis] = c1[axis] + fan_weight * (bisection - c1[axis]);
+        const Vec3 tc1 = c1;
+        find_closest_point(dims, a[0], a[1], a[2], tc1[0], tc1[1], tc1[2], &c1[0], &c1[1], &c1[2]);
+      }
+    }
+  }
+  const Vec3 p1c1 = p1 - c1;
+  Vec3 vs = p1p2.cross(p1c1);
+  normalize_or_zero(vs, vs);
+  const double vs4 = -vs.dot(c1);
+  calc_tangent_point(p1e, r1, p1, m, a, vs, vs4);
+  calc_tangent_point(p2e, r2, p2, m, a, vs, vs4);
+  bool far_side = false;
+  std::vector<Vec3> pts;
+  double length = calc_distance_on_ellipsoid(r1, r2, m, a, vs, vs4, far_side, factor, pts);
+  if (sign != 0 && pts.size() > 2 && !far_side) {
+    Vec3 r1p1 = p1 - r1, r1w1 = pts[1] - r1, r2p2 = p2 - r2, r2w2 = pts[pts.size() - 2] - r2;
+    normalize_or_zero(r1p1, r1p1);
+    normalize_or_zero(r1w1, r1w1);
+    normalize_or_zero(r2p2, r2p2);
+    normalize_or_zero(r2w2, r2w2);
+    if (r1p1.dot(r1w1) > 0.0 || r2p2.dot(r2w2) > 0.0) {
+      far_side = true;
+      length = calc_distance_on_ellipsoid(r1, r2, m, a, vs, vs4, far_side, factor, pts);
+    }
+  }
+  w.length = length / factor;
+  w.r1 = r1 / factor;
+  w.r2 = r2 / factor;
+  return kMandatoryWrap;
+}
+
+bool wrap_supported(const WrapObject& wo) { return wo.type == "WrapCylinder" || wo.type == "WrapEllipsoid"; }
+
+// One element of the path being wrapped: a path point, or tangent point 1/2 of a PathWrap.
+struct Entry {
+  int point = -1;  // index into path.points
+  int wrap = -1;   // index into path.wraps (tangent points)
+  int which = 0;   // 1 or 2
+};
+
+struct WrapSlot {
+  Vec3 r1_B = Vec3::Zero(), r2_B = Vec3::Zero();  // in the wrap object's body
+  double length = 0;
+};
+
+Vec3 point_location_B(const PathPoint& pp, const Eigen::VectorXd& q) {
+  if (pp.kind != PathPoint::Kind::Moving) return pp.location;
+  Vec3 p = pp.location;
+  for (int k = 0; k < 3; ++k)
+    if (pp.moving[k] && pp.moving_coordinate[k] >= 0) p[k] = pp.moving[k]->value(q[pp.moving_coordinate[k]]);
+  return p;
+}
+
+bool point_active(const PathPoint& pp, const Eigen::VectorXd& q) {
+  if (pp.kind != PathPoint::Kind::Conditional || pp.coordinate < 0) return true;
+  const double v = q[pp.coordinate];
+  return v >= pp.range_min && v <= pp.range_max;
+}
+
+}  // namespace
+
+void compute_path(const Model& model, const Workspace& ws, const Eigen::VectorXd& q, const GeometryPath& path,
+                  PathState& state) {
+  const int np = static_cast<int>(path.points.size());
+  const int nw = static_cast<int>(path.wraps.size());
+  std::vector<Vec3> p_B(np), p_G(np);
+  std::vector<char> active(np);
+  for (int i = 0; i < np; ++i) {
+    const PathPoint& pp = path.points[i];
+    active[i] = point_active(pp, q);
+    p_B[i] = point_location_B(pp, q);
+    p_G[i] = ws.X_GB[pp.body].apply(p_B[i]);
+  }
+  std::vector<Entry> entries;
+  for (int i = 0; i < np; ++i)
+    if (active[i]) entries.push_back({i, -1, 0});
+  std::vector<WrapSlot> slots(nw);
+  state.unsupported_wraps = 0;
+
+  auto wrap_object_of = [&](const Entry& e) { return e.wrap < 0 ? -1 : path.wraps[e.wrap].wrap_object; };
+  auto entry_G = [&](const Entry& e) -> Vec3 {
+    if (e.wrap < 0) return p_G[e.point];
+    const WrapObject& wo = model.wrap_objects[path.wraps[e.wrap].wrap_object];
+    return ws.X_GB[wo.body].apply(e.which == 1 ? slots[e.wrap].r1_B : slots[e.wrap].r2_B);
+  };
+  auto path_length = [&]() {
+    double len = 0;
+    for (std::size_t i = 0; i + 1 < entries.size(); ++i) {
+      const Entry &a = entries[i], &b = entries[i + 1];
+      if (a.wrap >= 0 && b.wrap >= 0 && wrap_object_of(a) == wrap_object_of(b)) len += slots[b.wrap].length;
+      else len += (entry_G(a) - entry_G(b)).norm();
+    }
+    return len;
+  };
+
+  if (nw > 0) {
+    std::vector<int> result(nw, 0), order(nw);
+    for (int i = 0; i < nw; ++i) order[i] = i;
+    const int max_iterations = nw < 2 ? 1 : 8;
+    double last_length = std::numeric_limits<double>::infinity();
+    auto remove_wrap_points = [&](int w) {
+      for (std::size_t j = 0; j < entries.size(); ++j)
+        if (entries[j].wrap == w) {
+          entries.erase(entries.begin() + static_cast<long>(j), entries.begin() + static_cast<long>(j) + 2);
+          break;
+        }
+    };
+    bool done = false;
+    for (int kk = 0; kk < max_iterations && !done; ++kk) {
+      for (int i = 0; i < nw && !done; ++i) {
+        result[i] = 0;
+        const int w = order[i];
+        const PathWrap& pw = path.wraps[w];
+        const WrapObject& wo = model.wrap_objects[pw.wrap_object];
+        remove_wrap_points(w);
+        if (!wo.active) continue;
+        if (!wrap_supported(wo)) {
+          if (kk == 0) ++state.unsupported_wraps;
+          continue;
+        }
+        // the user's range of path points, as indices into the active path
+        const int wrap_start = pw.range_begin < 1 ? 0 : pw.range_begin - 1;
+        const int wrap_end = pw.range_end < 1 ? np - 1 : pw.range_end - 1;
+        int jf = wrap_start;
+        for (; jf <= wrap_end; ++jf)
+          if (active[jf]) break;
+        if (jf > wrap_end) { done = true; break; }
+        int jr = wrap_end;
+        for (; jr >= wrap_start; --jr)
+          if (active[jr]) break;
+        if (jr < wrap_start) { done = true; break; }
+        int start = -1, end = -1;
+        for (int j = 0; j < static_cast<int>(entries.size()); ++j) {
+          if (entries[j].wrap < 0 && entries[j].point == jf) start = j;
+          if (entries[j].wrap < 0 && entries[j].point == jr) end = j;
+        }
+        if (start < 0 || end < 0) { done = true; break; }
+
+        const Transform X_GW = ws.X_GB[wo.body] * wo.X_BW;
+        const Transform X_WG = X_GW.inverse();
+        bool have_best = false;
+        WrapOut best;
+        int best_end = -1;
+        double min_change = std::numeric_limits<double>::infinity();
+        for (int pt1 = start; pt1 < end; ++pt1) {
+          const int pt2 = pt1 + 1;
+          const int wo1 = wrap_object_of(entries[pt1]), wo2 = wrap_object_of(entries[pt2]);
+          if (wo1 >= 0 && wo2 >= 0 && wo1 == wo2) continue;
+          const Vec3 g1 = entry_G(entries[pt1]), g2 = entry_G(entries[pt2]);
+          WrapOut wr;
+          result[i] = wo.type == "WrapEllipsoid" ? wrap_ellipsoid(wo, pw.method, X_WG.apply(g1), X_WG.apply(g2), wr)
+                                                 : wrap_cylinder(wo, X_WG.apply(g1), X_WG.apply(g2), nw == 1, wr);
+          if (result[i] == kMandatoryWrap) {
+            best = wr;
+            best_end = pt2;
+            have_best = true;
+            break;
+          }
+          if (result[i] == kWrapped) {
+            const double straight = (g1 - g2).norm();
+            const double wrapped = (g1 - X_GW.apply(wr.r1)).norm() + wr.length + (g2 - X_GW.apply(wr.r2)).norm();
+            const double change = wrapped - straight;
+            if (change < min_change) {
+              best = wr;
+              best_end = pt2;
+              have_best = true;
+              min_change = change;
+            }
+          }
+        }
+        if (have_best) {
+          slots[w].r1_B = wo.X_BW.apply(best.r1);
+          slots[w].r2_B = wo.X_BW.apply(best.r2);
+          slots[w].length = best.length;
+          entries.insert(entries.begin() + best_end, Entry{-1, w, 1});
+          entries.insert(entries.begin() + best_end + 1, Entry{-1, w, 2});
+        }
+      }
+      if (done) break;
+      const double len = path_length();
+      if (std::abs(len - last_length) < 0.0005) break;
+      last_length = len;
+      if (kk == 0 && nw > 1 && result[0] == kNoWrap && result[1] == kInsideRadius) {
+        order[0] = 1;
+        order[1] = 0;
+        remove_wrap_points(0);
+      }
+    }
+  }
+
+  // the state
+  state.points.clear();
+  state.surface_length.clear();
+  for (const Entry& e : entries) {
+    PathPointAtState s;
+    if (e.wrap < 0) {
+      s.body = path.points[e.point].body;
+      s.p_B = p_B[e.point];
+      s.path_point = e.point;
+    } else {
+      const WrapObject& wo = model.wrap_objects[path.wraps[e.wrap].wrap_object];
+      s.body = wo.body;
+      s.p_B = e.which == 1 ? slots[e.wrap].r1_B : slots[e.wrap].r2_B;
+      s.wrap = e.wrap;
+    }
+    s.p_G = ws.X_GB[s.body].apply(s.p_B);
+    state.points.push_back(s);
+  }
+  state.length = 0;
+  for (std::size_t i = 0; i + 1 < entries.size(); ++i) {
+    const Entry &a = entries[i], &b = entries[i + 1];
+    if (a.wrap >= 0 && b.wrap >= 0 && wrap_object_of(a) == wrap_object_of(b)) {
+      state.surface_length.push_back(slots[b.wrap].length);
+      state.length += slots[b.wrap].length;
+    } else {
+      state.surface_length.push_back(-1);
+      state.length += (state.points[i].p_G - state.points[i + 1].p_G).norm();
+    }
+  }
+}
+
+double geometry_path_length(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
+                            const GeometryPath& path) {
+  PathState state;
+  compute_path(model, ws, q, path, state);
+  return state.length;
+}
+
+void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
+                          const GeometryPath& path, const PathState& state, Eigen::Ref<Eigen::VectorXd> dL_dq) {
+  dL_dq.setZero();
+  // adds s * d p_G / dq of one point of the path to dL_dq
+  auto add_point = [&](const PathPointAtState& p, const Vec3& e) {
+    for (int body = p.body; body > 0; body = model.bodies[body].parent) {
+      const Joint& j = model.joints[body];
+      for (int k = j.q_start; k < j.q_start + j.nq; ++k)
+        dL_dq[k] += e.dot(ws.S_G.col(k).tail<3>() + ws.S_G.col(k).head<3>().cross(p.p_G));
+    }
+    if (p.path_point >= 0) {
+      const PathPoint& pp = path.points[p.path_point];
+      if (pp.kind == PathPoint::Kind::Moving) {
+        const Mat3& R = ws.X_GB[p.body].R;
+        for (int k = 0; k < 3; ++k) {
+          const int c = pp.moving_coordinate[k];
+          if (!pp.moving[k] || c < 0) continue;
+          dL_dq[c] += e.dot(R.col(k)) * pp.moving[k]->eval(q[c]).df;
+        }
+      }
+    }
+  };
+  for (std::size_t i = 0; i + 1 < state.points.size(); ++i) {
+    if (state.surface_length[i] >= 0) continue;
+    Vec3 e = state.points[i + 1].p_G - state.points[i].p_G;
+    const double n = e.norm();
+    if (n < kEps) continue;
+    e /= n;
+    add_point(state.points[i + 1], e);
+    add_point(state.points[i], -e);
+  }
+}
+
+void geometry_path_moment_arms(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
+                               const GeometryPath& path, Eigen::Ref<Eigen::VectorXd> r) {
+  PathState state;
+  compute_path(model, ws, q, path, state);
+  path_length_gradient(model, ws, q, path, state, r);
+  r = -r;
+}
+
+void coupled_moment_arms(const Model& model, const Eigen::VectorXd& q, const Eigen::VectorXd& partial,
+                         Eigen::Ref<Eigen::VectorXd> r) {
+  r = partial;
+  for (const CoordinateCoupler& c : model.couplers) {
+    if (!c.enabled || c.dependent < 0 || c.independent.size() != 1 || !c.function) continue;
+    const int i = c.independent[0];
+    r[i] += partial[c.dependent] * c.scale_factor * c.function->eval(q[i]).df;
+  }
+}
+
+double geometry_path_lengthening_speed(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
+                                       const Eigen::VectorXd& qd, const GeometryPath& path) {
+  PathState state;
+  compute_path(model, ws, q, path, state);
+  Eigen::VectorXd g(model.nq());
+  path_length_gradient(model, ws, q, path, state, g);
+  return g.dot(qd);
+}
+
+}  // namespace cohort

@@ -1,0 +1,423 @@
+// Muscle curves and rigid-tendon forces, passive elements and actuators. See muscle.hpp.
+#include "model/muscle.hpp"
+
+#include <cmath>
+#include <cstdlib>
+#include <limits>
+
+#include "model/error.hpp"
+
+namespace cohort {
+
+namespace {
+
+constexpr double kSignificantReal = 1.4901161193847656e-08;  // SimTK::SignificantReal (sqrt eps)
+
+// ---- quintic Bezier toolkit (OpenSim/Common/SegmentedQuinticBezierToolkit.cpp) -------------
+
+struct Corner {
+  std::array<double, 6> x, y;
+};
+
+Corner corner_control_points(double x0, double y0, double dydx0, double x1, double y1, double dydx1,
+                             double curviness) {
+  const double root_eps = std::sqrt(std::numeric_limits<double>::epsilon());
+  double xC;
+  if (std::abs(dydx0 - dydx1) > root_eps) xC = (y1 - y0 - x1 * dydx1 + x0 * dydx0) / (dydx0 - dydx1);
+  else xC = (x1 + x0) / 2;
+  const double yC = (xC - x1) * dydx1 + y1;
+  const double x0m = x0 + curviness * (xC - x0), y0m = y0 + curviness * (yC - y0);
+  const double x1m = x1 + curviness * (xC - x1), y1m = y1 + curviness * (yC - y1);
+  return {{x0, x0m, x0m, x1m, x1m, x1}, {y0, y0m, y0m, y1m, y1m, y1}};
+}
+
+// B(u) and dB/du of a quintic Bezier curve with control values p
+double bezier(double u, const std::array<double, 6>& p) {
+  const double v = 1 - u;
+  const double u2 = u * u, u3 = u2 * u, u4 = u3 * u, u5 = u4 * u;
+  const double v2 = v * v, v3 = v2 * v, v4 = v3 * v, v5 = v4 * v;
+  return p[0] * v5 + 5 * p[1] * u * v4 + 10 * p[2] * u2 * v3 + 10 * p[3] * u3 * v2 + 5 * p[4] * u4 * v + p[5] * u5;
+}
+
+double bezier_du(double u, const std::array<double, 6>& p) {
+  const double v = 1 - u;
+  const double u2 = u * u, u3 = u2 * u, u4 = u3 * u;
+  const double v2 = v * v, v3 = v2 * v, v4 = v3 * v;
+  return 5 * ((p[1] - p[0]) * v4 + 4 * (p[2] - p[1]) * u * v3 + 6 * (p[3] - p[2]) * u2 * v2 +
+              4 * (p[4] - p[3]) * u3 * v + (p[5] - p[4]) * u4);
+}
+
+double scale_curviness(double c) { return 0.1 + 0.8 * c; }
+
+double property(const Force& f, const std::string& key, double fallback) {
+  const auto it = f.properties.find(key);
+  if (it == f.properties.end()) return fallback;
+  std::string s = it->second;
+  const auto b = s.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) return fallback;
+  s = s.substr(b);
+  char* end = nullptr;
+  const double v = std::strtod(s.c_str(), &end);
+  if (end == s.c_str()) {
+    if (s.rfind("Inf", 0) == 0 || s.rfind("inf", 0) == 0) return std::numeric_limits<double>::infinity();
+    if (s.rfind("-Inf", 0) == 0 || s.rfind("-inf", 0) == 0) return -std::numeric_limits<double>::infinity();
+    throw InputError("", f.line, f.type + " '" + f.name + "': property " + key + " = '" + it->second + "' is no number");
+  }
+  return v;
+}
+
+// Simbody's Function::Step: y0 -> y1 between x0 and x1 by 10t³ - 15t⁴ + 6t⁵
+double simbody_step(double y0, double y1, double x0, double x1, double x) {
+  if (x <= x0) return y0;
+  if (x >= x1) return y1;
+  const double t = (x - x0) / (x1 - x0);
+  return y0 + (y1 - y0) * t * t * t * (10 - 15 * t + 6 * t * t);
+}
+
+}  // namespace
+
+double SmoothSegmentedCurve::value(double x) const {
+  if (x < x_min) return y_min + dydx_min * (x - x_min);
+  if (x > x_max) return y_max + dydx_max * (x - x_max);
+  // the segment that holds x (SegmentedQuinticBezierToolkit::calcIndex)
+  std::size_t idx = ctrl_x.size() - 1;
+  for (std::size_t i = 0; i < ctrl_x.size(); ++i)
+    if (x >= ctrl_x[i][0] && x < ctrl_x[i][5]) {
+      idx = i;
+      break;
+    }
+  const auto& px = ctrl_x[idx];
+  // u with x(u) = x: bisection to a bracket, then Newton (x(u) is monotonic on a segment)
+  double lo = 0, hi = 1;
+  for (int k = 0; k < 20; ++k) {
+    const double mid = 0.5 * (lo + hi);
+    if (bezier(mid, px) < x) lo = mid;
+    else hi = mid;
+  }
+  double u = 0.5 * (lo + hi);
+  for (int k = 0; k < 50; ++k) {
+    const double f = bezier(u, px) - x;
+    if (std::abs(f) <= 1e-15) break;
+    const double df = bezier_du(u, px);
+    if (df == 0) break;
+    u = std::min(1.0, std::max(0.0, u - f / df));
+  }
+  return bezier(u, ctrl_y[idx]);
+}
+
+SmoothSegmentedCurve make_fiber_active_force_length_curve(double x0, double x1, double x2, double x3, double ylow,
+                                                          double dydx, double curviness) {
+  const double c = scale_curviness(curviness);
+  const double x_delta = 0.05 * x2;
+  const double xs = x2 - x_delta;
+  const double y0 = 0, dydx0 = 0;
+  const double y1 = 1 - dydx * (xs - x1);
+  const double dydx01 = 1.25 * (y1 - y0) / (x1 - x0);
+  const double x01 = x0 + 0.5 * (x1 - x0), y01 = y0 + 0.5 * (y1 - y0);
+  const double x1s = x1 + 0.5 * (xs - x1), y1s = y1 + 0.5 * (1 - y1), dydx1s = dydx;
+  const double y2 = 1, dydx2 = 0, y3 = 0, dydx3 = 0;
+  const double x23 = (x2 + x_delta) + 0.5 * (x3 - (x2 + x_delta)), y23 = y2 + 0.5 * (y3 - y2);
+  const double dydx23 = (y3 - y2) / ((x3 - x_delta) - (x2 + x_delta));
+  const Corner p[5] = {corner_control_points(x0, ylow, dydx0, x01, y01, dydx01, c),
+                       corner_control_points(x01, y01, dydx01, x1s, y1s, dydx1s, c),
+                       corner_control_points(x1s, y1s, dydx1s, x2, y2, dydx2, c),
+                       corner_control_points(x2, y2, dydx2, x23, y23, dydx23, c),
+                       corner_control_points(x23, y23, dydx23, x3, ylow, dydx3, c)};
+  SmoothSegmentedCurve out;
+  for (const Corner& k : p) {
+    out.ctrl_x.push_back(k.x);
+    out.ctrl_y.push_back(k.y);
+  }
+  out.x_min = x0;
+  out.x_max = x3;
+  out.y_min = ylow;
+  out.y_max = ylow;
+  out.dydx_min = 0;
+  out.dydx_max = 0;
+  return out;
+}
+
+SmoothSegmentedCurve make_fiber_force_velocity_curve(double fmax_e, double dydx_c, double dydx_near_c,
+                                                     double dydx_iso, double dydx_e, double dydx_near_e,
+                                                     double conc_curviness, double ecc_curviness) {
+  const double cC = scale_curviness(conc_curviness), cE = scale_curviness(ecc_curviness);
+  const double xC = -1, yC = 0;
+  const double xNearC = -0.9;
+  const double yNearC = yC + 0.5 * dydx_near_c * (xNearC - xC) + 0.5 * dydx_c * (xNearC - xC);
+  const double xIso = 0, yIso = 1;
+  const double xE = 1, yE = fmax_e;
+  const double xNearE = 0.9;
+  const double yNearE = yE + 0.5 * dydx_near_e * (xNearE - xE) + 0.5 * dydx_e * (xNearE - xE);
+  const Corner p[4] = {corner_control_points(xC, yC, dydx_c, xNearC, yNearC, dydx_near_c, cC),
+                       corner_control_points(xNearC, yNearC, dydx_near_c, xIso, yIso, dydx_iso, cC),
+                       corner_control_points(xIso, yIso, dydx_iso, xNearE, yNearE, dydx_near_e, cE),
+                       corner_control_points(xNearE, yNearE, dydx_near_e, xE, yE, dydx_e, cE)};
+  SmoothSegmentedCurve out;
+  for (const Corner& k : p) {
+    out.ctrl_x.push_back(k.x);
+    out.ctrl_y.push_back(k.y);
+  }
+  out.x_min = xC;
+  out.x_max = xE;
+  out.y_min = yC;
+  out.y_max = yE;
+  out.dydx_min = dydx_c;
+  out.dydx_max = dydx_e;
+  return out;
+}
+
+MuscleModel muscle_model(const Force& f) {
+  MuscleKind kind = MuscleKind::Thelen2003;
+  if (f.type.rfind("Millard2012", 0) == 0) kind = MuscleKind::Millard2012;
+  else if (f.type == "DeGrooteFregly2016Muscle") kind = MuscleKind::DeGrooteFregly2016;
+  return muscle_model(f, kind);
+}
+
+MuscleModel muscle_model(const Force& f, MuscleKind kind) {
+  MuscleModel m;
+  m.kind = kind;
+  m.max_isometric_force = f.max_isometric_force;
+  m.optimal_fiber_length = f.optimal_fiber_length;
+  m.tendon_slack_length = f.tendon_slack_length;
+  m.pennation_at_optimal = f.pennation_angle_at_optimal;
+  m.max_contraction_velocity = f.max_contraction_velocity;
+  const bool same_type = (kind == MuscleKind::Thelen2003 && f.type.rfind("Millard", 0) != 0 &&
+                          f.type != "DeGrooteFregly2016Muscle") ||
+                         (kind == MuscleKind::Millard2012 && f.type.rfind("Millard2012", 0) == 0) ||
+                         (kind == MuscleKind::DeGrooteFregly2016 && f.type == "DeGrooteFregly2016Muscle");
+  // a re-typed muscle keeps only the properties common to every Muscle (OpenSim's renameType)
+  auto prop = [&](const std::string& key, double fallback) { return same_type ? property(f, key, fallback) : fallback; };
+  const double default_max_penn = std::acos(0.1);
+  switch (kind) {
+    case MuscleKind::Thelen2003:
+      m.fmax_tendon_strain = prop("FmaxTendonStrain", 0.04);
+      m.fmax_muscle_strain = prop("FmaxMuscleStrain", 0.6);
+      m.kshape_active = prop("KshapeActive", 0.45);
+      m.kshape_passive = prop("KshapePassive", 5.0);
+      m.af = prop("Af", 0.25);
+      m.flen = prop("Flen", 1.4);
+      m.fv_linear_extrap_threshold = prop("fv_linear_extrap_threshold", 0.95);
+      m.maximum_pennation_angle = prop("maximum_pennation_angle", default_max_penn);
+      m.minimum_activation = prop("minimum_activation", 0.01);
+      break;
+    case MuscleKind::Millard2012: {
+      m.maximum_pennation_angle = prop("maximum_pennation_angle", default_max_penn);
+      m.minimum_activation = prop("minimum_activation", 0.01);
+      const std::string a = "ActiveForceLengthCurve/", v = "ForceVelocityCurve/";
+      m.active_force_length = make_fiber_active_force_length_curve(
+          prop(a + "min_norm_active_fiber_length", 0.47 - 0.0259), prop(a + "transition_norm_fiber_length", 0.73), 1.0,
+          prop(a + "max_norm_active_fiber_length", 1.8123), prop(a + "minimum_value", 0.1),
+          prop(a + "shallow_ascending_slope", 0.8616), 1.0);
+      m.force_velocity = make_fiber_force_velocity_curve(
+          prop(v + "max_eccentric_velocity_force_multiplier", 1.4), prop(v + "concentric_slope_at_vmax", 0.0),
+          prop(v + "concentric_slope_near_vmax", 0.25), prop(v + "isometric_slope", 5.0),
+          prop(v + "eccentric_slope_at_vmax", 0.0), prop(v + "eccentric_slope_near_vmax", 0.15),
+          prop(v + "concentric_curviness", 0.6), prop(v + "eccentric_curviness", 0.9));
+      break;
+    }
+    case MuscleKind::DeGrooteFregly2016:
+      m.maximum_pennation_angle = default_max_penn;
+      break;
+  }
+  // MuscleFixedWidthPennationModel::extendFinalizeFromProperties
+  m.parallelogram_height = m.optimal_fiber_length * std::sin(m.pennation_at_optimal);
+  m.maximum_sin_pennation = std::sin(m.maximum_pennation_angle);
+  if (m.maximum_pennation_angle > kSignificantReal) m.minimum_fiber_length = m.parallelogram_height / m.maximum_sin_pennation;
+  else m.minimum_fiber_length = m.optimal_fiber_length * 0.01;
+  m.minimum_fiber_length_along_tendon = m.minimum_fiber_length * std::cos(m.maximum_pennation_angle);
+  m.muscle_minimum_fiber_length = m.minimum_fiber_length;
+  if (kind == MuscleKind::Millard2012) {
+    const double min_active = m.active_force_length.x_min * m.optimal_fiber_length;
+    m.muscle_minimum_fiber_length = std::max(kSignificantReal, std::max(min_active, m.minimum_fiber_length));
+  }
+  return m;
+}
+
+namespace {
+
+double pennation_angle(const MuscleModel& m, double fiber_length) {
+  if (m.pennation_at_optimal <= std::numeric_limits<double>::epsilon()) return 0;
+  if (fiber_length > m.minimum_fiber_length) {
+    const double s = m.parallelogram_height / fiber_length;
+    return s < m.maximum_sin_pennation ? std::asin(s) : m.maximum_pennation_angle;
+  }
+  return m.maximum_pennation_angle;
+}
+
+double fixed_width_fiber_length(const MuscleModel& m, double mt_length) {
+  const double along = mt_length - m.tendon_slack_length;
+  if (along >= m.minimum_fiber_length_along_tendon)
+    return std::sqrt(m.parallelogram_height * m.parallelogram_height + along * along);
+  return m.minimum_fiber_length;
+}
+
+// Thelen2003Muscle::calcdlceN and calcDdlceDaFalFv
+void thelen_dlceN(const MuscleModel& m, double a, double fal, double Fm, double& dlceN, double& dlcedFm) {
+  const double af = m.af, flen = m.flen, afl = a * fal;
+  const double Fm_asyC = 0, Fm_asyE = afl * flen, thresh = m.fv_linear_extrap_threshold;
+  double b, db;
+  if (Fm > Fm_asyC && Fm < Fm_asyE * thresh) {
+    if (Fm <= afl) {
+      b = afl + Fm / af;
+      db = 1 / af;
+    } else {
+      b = ((2 + 2 / af) * (afl * flen - Fm)) / (flen - 1);
+      db = ((2 + 2 / af) * (-1)) / (flen - 1);
+    }
+    dlceN = (0.25 + 0.75 * a) * (Fm - afl) / b;
+    dlcedFm = (0.25 + 0.75 * a) / b - ((0.25 + 0.75 * a) * (Fm - afl) / (b * b)) * db;
+  } else {
+    double Fm0;
+    if (Fm <= Fm_asyC) {
+      Fm0 = Fm_asyC;
+      b = afl + Fm0 / af;
+      db = 1 / af;
+    } else {
+      Fm0 = thresh * Fm_asyE;
+      b = ((2 + 2 / af) * (afl * flen - Fm0)) / (flen - 1);
+      db = ((2 + 2 / af) * (-1)) / (flen - 1);
+    }
+    const double dlce0 = (0.25 + 0.75 * a) * (Fm0 - afl) / b;
+    dlcedFm = (0.25 + 0.75 * a) / b - ((0.25 + 0.75 * a) * (Fm0 - afl) / (b * b)) * db;
+    dlceN = dlce0 + dlcedFm * (Fm - Fm0);
+  }
+}
+
+}  // namespace
+
+double thelen_fv_inverse(const MuscleModel& m, double a, double fal, double dlceN) {
+  double ferr = 1;
+  int iter = 0;
+  double aFalFv = a * fal;
+  while (std::abs(ferr) >= 1e-6 && iter < 100) {
+    double d, dd;
+    thelen_dlceN(m, a, fal, aFalFv, d, dd);
+    ferr = d - dlceN;
+    if (std::abs(dd) > kSignificantReal) aFalFv -= ferr / dd;
+    ++iter;
+  }
+  return std::max(0.0, aFalFv / (a * fal));
+}
+
+RigidTendonFiber rigid_tendon_fiber(const MuscleModel& m, double lmt, double vmt, double a) {
+  RigidTendonFiber r;
+  const double lopt = m.optimal_fiber_length;
+  const double vscale = lopt * m.max_contraction_velocity;
+  switch (m.kind) {
+    case MuscleKind::Thelen2003: {
+      // Thelen2003Muscle::calcInextensibleTendonActiveFiberForce + calcActiveFiberForceAlongTendon
+      r.fiber_length = fixed_width_fiber_length(m, lmt);
+      if (r.fiber_length <= m.minimum_fiber_length) return r;
+      r.pennation = pennation_angle(m, r.fiber_length);
+      r.fiber_velocity = vmt * std::cos(r.pennation);
+      const double ca = std::min(1.0, std::max(m.minimum_activation, a));
+      r.norm_fiber_length = std::max(m.minimum_fiber_length, r.fiber_length) / lopt;
+      r.norm_fiber_velocity = r.fiber_velocity / vscale;
+      const double x = (r.norm_fiber_length - 1) * (r.norm_fiber_length - 1);
+      r.active_force_length = std::exp(-x / m.kshape_active);
+      r.force_velocity = thelen_fv_inverse(m, ca, r.active_force_length, r.norm_fiber_velocity);
+      r.active_force = m.max_isometric_force * ca * r.active_force_length * r.force_velocity * std::cos(r.pennation);
+      return r;
+    }
+    case MuscleKind::Millard2012: {
+      r.fiber_length = fixed_width_fiber_length(m, lmt);
+      r.pennation = pennation_angle(m, r.fiber_length);
+      r.fiber_velocity = vmt * std::cos(r.pennation);
+      if (r.fiber_length <= m.muscle_minimum_fiber_length) return r;
+      const double ca = std::min(1.0, std::max(m.minimum_activation, a));
+      r.norm_fiber_length = r.fiber_length / lopt;
+      r.norm_fiber_velocity = r.fiber_velocity / vscale;
+      r.active_force_length = m.active_force_length.value(r.norm_fiber_length);
+      r.force_velocity = m.force_velocity.value(r.norm_fiber_velocity);
+      // OpenSim evaluates this pennation angle at the normalized fiber length
+      const double phi = pennation_angle(m, r.norm_fiber_length);
+      r.active_force = m.max_isometric_force * (ca * r.active_force_length * r.force_velocity) * std::cos(phi);
+      return r;
+    }
+    case MuscleKind::DeGrooteFregly2016: {
+      const double w = m.parallelogram_height;
+      const double along = lmt - m.tendon_slack_length;
+      r.fiber_length = std::sqrt(along * along + w * w);
+      r.pennation = std::asin(std::min(1.0, w / r.fiber_length));
+      r.fiber_velocity = vmt * std::cos(r.pennation);
+      r.norm_fiber_length = r.fiber_length / lopt;
+      r.norm_fiber_velocity = r.fiber_velocity / vscale;
+      auto gauss = [&](double b1, double b2, double b3, double b4) {
+        const double l = r.norm_fiber_length;
+        const double den = b3 + b4 * l;
+        return b1 * std::exp(-0.5 * (l - b2) * (l - b2) / (den * den));
+      };
+      r.active_force_length = gauss(0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465) +
+                              gauss(0.433004984392647, 0.716775413397760, -0.029947116970696, 0.200356847296188) +
+                              gauss(0.1, 1.0, 0.353553390593274, 0.0);
+      const double v = r.norm_fiber_velocity;
+      const double d1 = -0.3211346127989808, d2 = -8.149, d3 = -0.374, d4 = 0.8825327733249912;
+      const double t = d2 * v + d3;
+      r.force_velocity = d1 * std::log(t + std::sqrt(t * t + 1)) + d4;
+      r.active_force = m.max_isometric_force * a * r.active_force_length * r.force_velocity;
+      return r;
+    }
+  }
+  return r;
+}
+
+double coordinate_limit_force(const Model& model, const Force& f, double q, double qd) {
+  const bool rot = model.coordinates[f.coordinate].motion == MotionType::Rotational;
+  const double w = rot ? M_PI / 180.0 : 1.0;
+  const double qup = w * property(f, "upper_limit", 0), qlow = w * property(f, "lower_limit", 0);
+  const double Kup = property(f, "upper_stiffness", 1) / w, Klow = property(f, "lower_stiffness", 1) / w;
+  const double damp = property(f, "damping", 0.001) / w;
+  const double tr = property(f, "transition", 0.1);
+  const double K_up = simbody_step(0.0, Kup, qup, qup + w * tr, q);
+  const double K_low = simbody_step(Klow, 0.0, qlow - w * tr, qlow, q);
+  const double f_up = -K_up * (q - qup);
+  const double f_low = K_low * (qlow - q);
+  const double f_damp = -damp * (K_up / Kup + K_low / Klow) * qd;
+  return f_up + f_low + f_damp;
+}
+
+void angular_jacobian(const Model& model, const Workspace& ws, int b, Eigen::Ref<Eigen::MatrixXd> J) {
+  J.setZero();
+  for (int body = b; body > 0; body = model.bodies[body].parent) {
+    const Joint& j = model.joints[body];
+    for (int k = j.q_start; k < j.q_start + j.nq; ++k) J.col(k) = ws.S_G.col(k).head<3>();
+  }
+}
+
+void actuator_generalized_force(const Model& model, const Workspace& ws, const Force& f,
+                                Eigen::Ref<Eigen::VectorXd> tau) {
+  tau.setZero();
+  const int nq = model.nq();
+  if (f.type == "CoordinateActuator" || f.type == "ActivationCoordinateActuator") {
+    if (f.coordinate >= 0) tau[f.coordinate] = f.optimal_force;
+    return;
+  }
+  if (f.type == "PointActuator") {
+    const Transform& X = ws.X_GB[f.body];
+    const Vec3 p_G = f.point_is_global ? f.point : X.apply(f.point);
+    Vec3 d_G = f.force_is_global ? f.direction : Vec3(X.R * f.direction);
+    const double n = d_G.norm();
+    if (n > 0) d_G /= n;  // OpenSim normalizes the direction
+    Eigen::MatrixXd J(3, nq);
+    for (int k = 0; k < nq; ++k) J.col(k).setZero();
+    for (int body = f.body; body > 0; body = model.bodies[body].parent) {
+      const Joint& j = model.joints[body];
+      for (int k = j.q_start; k < j.q_start + j.nq; ++k)
+        J.col(k) = ws.S_G.col(k).tail<3>() + ws.S_G.col(k).head<3>().cross(p_G);
+    }
+    tau = f.optimal_force * (J.transpose() * d_G);
+    return;
+  }
+  if (f.type == "TorqueActuator") {
+    Vec3 axis = f.torque_is_global ? f.direction : Vec3(ws.X_GB[f.body].R * f.direction);
+    const double n = axis.norm();
+    if (n > 0) axis /= n;
+    Eigen::MatrixXd JA(3, nq), JB(3, nq);
+    angular_jacobian(model, ws, f.body, JA);
+    angular_jacobian(model, ws, f.body2 < 0 ? 0 : f.body2, JB);
+    tau = f.optimal_force * ((JA - JB).transpose() * axis);
+    return;
+  }
+}
+
+}  // namespace cohort

@@ -1,0 +1,320 @@
+// `cohort run-tool` for AnalyzeTool setups with a StaticOptimization analysis, as OpenSim 4.x's
+// AnalyzeTool::run + StaticOptimization::begin/step/end (OpenSim/Tools/AnalyzeTool.cpp,
+// OpenSim/Analyses/StaticOptimization.cpp):
+// - coordinates from the coordinates file (degrees -> radians), padded and low-passed when
+//   lowpass_cutoff_frequency_for_coordinates > 0, q̇ and q̈ along AnalyzeTool's path
+//   (DerivativeScheme::analyze_tool);
+// - the rows are those of the processed storage from findIndex(initial_time) to
+//   findIndex(final_time); StaticOptimization records the first (begin), the last (end) and
+//   every row in between whose storage index is a multiple of step_interval (step);
+// - force_set_files appended (a force whose name the model already has is kept once) or, with
+//   replace_force_set, replacing the model's actuators;
+// - outputs `<name>_StaticOptimization_activation.sto` (one column per actuator, ForceSet order)
+//   and `<name>_StaticOptimization_force.sto` (ForceReporter: every force of the model in ForceSet
+//   order — muscles and actuators at x·F, a CoordinateLimitForce's force and its potential
+//   energy — then the external forces as <body>_<name>_Fx..Tz).
+#include "pipeline/run_so.hpp"
+
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cmath>
+#include <set>
+
+#include "model/dynamics.hpp"
+#include "model/error.hpp"
+#include "model/kinematics.hpp"
+#include "model/osim_reader.hpp"
+#include "pipeline/external_loads.hpp"
+#include "pipeline/sto.hpp"
+#include "pipeline/tool_common.hpp"
+#include "pipeline/trial_loads.hpp"
+#include "solvers/filter.hpp"
+#include "solvers/static_optimization.hpp"
+
+namespace cohort {
+
+namespace {
+
+struct SoSetup {
+  std::string name, model_file, coordinates_file, external_loads_file, results_directory;
+  bool replace_force_set = false;
+  std::vector<std::string> force_set_files;
+  double initial_time = 0, final_time = 1;
+  double lowpass_cutoff = -1;
+  int step_interval = 1;
+  bool use_model_force_set = true;
+  double activation_exponent = 2;
+  bool use_muscle_physiology = true;
+  double convergence = 1e-4;
+  int max_iterations = 100;
+};
+
+SoSetup read_so_setup(const SetupFile& s) {
+  SoSetup o;
+  o.name = s.name();
+  o.model_file = s.file("model_file");
+  o.coordinates_file = s.file("coordinates_file");
+  o.external_loads_file = s.file("external_loads_file");
+  o.results_directory = s.file("results_directory");
+  o.replace_force_set = s.boolean("replace_force_set", false);
+  for (const auto& f : xml::split_ws(s.text("force_set_files"))) o.force_set_files.push_back(s.resolve(f));
+  o.initial_time = s.number("initial_time", 0);
+  o.final_time = s.number("final_time", 1);
+  o.lowpass_cutoff = s.number("lowpass_cutoff_frequency_for_coordinates", -1);
+  if (!s.file("states_file").empty())
+    throw s.error(s.node().child("states_file"), "a states_file is not supported yet; give a coordinates_file");
+  if (!s.file("speeds_file").empty())
+    throw s.error(s.node().child("speeds_file"), "a speeds_file is not supported yet");
+  if (o.coordinates_file.empty()) throw s.error(s.node(), "the setup names no <coordinates_file>");
+  pugi::xml_node so;
+  for (pugi::xml_node n : s.node().child("AnalysisSet").child("objects").children()) {
+    if (std::string(n.name()) == "StaticOptimization") {
+      if (so) throw s.error(n, "more than one StaticOptimization analysis");
+      so = n;
+    } else if (n.type() == pugi::node_element) {
+      throw s.error(n, std::string("the analysis <") + n.name() + "> is not supported (only StaticOptimization)");
+    }
+  }
+  if (!so) throw s.error(s.node(), "the AnalyzeTool setup has no StaticOptimization analysis");
+  const auto& doc = s.doc();
+  if (!xml::boolean(doc, so, "on", true)) throw s.error(so, "the StaticOptimization analysis is off");
+  o.step_interval = static_cast<int>(xml::number(doc, so, "step_interval", 1));
+  if (o.step_interval < 1) throw s.error(so.child("step_interval"), "step_interval must be a positive integer");
+  o.use_model_force_set = xml::boolean(doc, so, "use_model_force_set", true);
+  if (!o.use_model_force_set)
+    throw s.error(so.child("use_model_force_set"), "use_model_force_set false is not supported yet");
+  o.activation_exponent = xml::number(doc, so, "activation_exponent", 2);
+  o.use_muscle_physiology = xml::boolean(doc, so, "use_muscle_physiology", true);
+  o.convergence = xml::number(doc, so, "optimizer_convergence_criterion", 1e-4);
+  o.max_iterations = static_cast<int>(xml::number(doc, so, "optimizer_max_iterations", 100));
+  return o;
+}
+
+// keeps the first force of every name (appended force sets repeat the model's reserves)
+Model without_duplicate_forces(const Model& in, std::vector<std::string>& warnings) {
+  Model m = in;
+  std::set<std::string> seen;
+  std::vector<Force> kept;
+  for (const Force& f : in.forces) {
+    if (!seen.insert(f.name).second) {
+      warnings.push_back("force '" + f.name + "' appears twice after force_set_files; the first is used");
+      continue;
+    }
+    kept.push_back(f);
+  }
+  if (kept.size() == in.forces.size()) return m;
+  m.forces = std::move(kept);
+  m.finalize();
+  return m;
+}
+
+// CoordinateLimitForce::computePotentialEnergy
+double coordinate_limit_energy(const Model& model, const Force& f, double q) {
+  auto prop = [&](const char* k, double d) {
+    const auto it = f.properties.find(k);
+    return it == f.properties.end() ? d : std::stod(it->second);
+  };
+  const bool rot = model.coordinates[f.coordinate].motion == MotionType::Rotational;
+  const double w = rot ? M_PI / 180.0 : 1.0;
+  const double qup = w * prop("upper_limit", 0), qlow = w * prop("lower_limit", 0);
+  const double Kup = prop("upper_stiffness", 1) / w, Klow = prop("lower_stiffness", 1) / w;
+  const double tr = w * prop("transition", 0.1);
+  // integral of K(q)(q - q_lim) with the Step stiffness: OpenSim integrates the step
+  // numerically (its energy is a continuous quantity); use the same closed form by quadrature
+  auto step = [](double y0, double y1, double x0, double x1, double x) {
+    if (x <= x0) return y0;
+    if (x >= x1) return y1;
+    const double t = (x - x0) / (x1 - x0);
+    return y0 + (y1 - y0) * t * t * t * (10 - 15 * t + 6 * t * t);
+  };
+  auto integrate = [&](double a, double b, auto g) {
+    const int n = 200;
+    double s = 0;
+    const double h = (b - a) / n;
+    for (int i = 0; i <= n; ++i) s += (i == 0 || i == n ? 1 : (i % 2 ? 4 : 2)) * g(a + i * h);
+    return s * h / 3;
+  };
+  double e = 0;
+  if (q > qup)
+    e = integrate(qup, q, [&](double x) { return step(0.0, Kup, qup, qup + tr, x) * (x - qup); });
+  else if (q < qlow)
+    e = integrate(q, qlow, [&](double x) { return step(Klow, 0.0, qlow - tr, qlow, x) * (qlow - x); });
+  return e;
+}
+
+}  // namespace
+
+RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt) {
+  return run_static_optimization_tool(setup, opt, nullptr, nullptr);
+}
+
+RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt, const MuscleKind* as,
+                                           StaticOptimizationRunSummary* summary) {
+  RunToolReport rep;
+  rep.tool = setup.tool();
+  const SoSetup s = read_so_setup(setup);
+  ToolContext ctx(setup, opt, rep);
+  Model model = ctx.load_model(s.model_file);
+  for (std::size_t k = 0; k < s.force_set_files.size(); ++k)
+    model = with_force_set(model, s.force_set_files[k], s.replace_force_set && k == 0);
+  {
+    std::vector<std::string> w;
+    model = without_duplicate_forces(model, w);
+    for (const auto& x : w) ctx.warn(x);
+  }
+
+  // coordinates in model units; a coordinate the file lacks keeps its default
+  const Table file = read_sto(s.coordinates_file);
+  Table coords;
+  coords.file = file.file;
+  coords.time = file.time;
+  coords.data.resize(file.rows(), 0);
+  std::vector<int> model_of_col;
+  for (int i = 0; i < model.nq(); ++i) {
+    const int col = file.find(model.coordinates[i].name, "value");
+    if (col < 0) {
+      ctx.warn(fmt::format("{}: no column for coordinate '{}'; its default value {} is used", s.coordinates_file,
+                           model.coordinates[i].name, model.coordinates[i].default_value));
+      continue;
+    }
+    coords.add_column(model.coordinates[i].name, file.data.col(col) * to_model_units(model, i, file.in_degrees));
+    model_of_col.push_back(i);
+  }
+  if (model_of_col.empty())
+    throw InputError(s.coordinates_file, 0, "the coordinates file has no column for any coordinate of " + model.file);
+
+  CoordinateFilterOptions fo;
+  fo.lowpass_cutoff_hz = s.lowpass_cutoff;
+  fo.start_time = s.initial_time;
+  fo.end_time = s.final_time;
+  fo.scheme = DerivativeScheme::analyze_tool;
+  const SmoothedCoordinates sm = prepare_coordinates(coords, fo);
+  if (!sm.ok()) throw InputError(s.coordinates_file, 0, "cannot prepare the coordinates: " + sm.message);
+  for (const auto& w : sm.warnings) ctx.warn(w);
+  // storage index of the first row (AnalyzeTool's iInitial), for the step_interval rule
+  const Table processed = opensim_filtered_coordinates(coords, s.lowpass_cutoff);
+  const Eigen::Index i_initial = find_index(processed.time, s.initial_time);
+
+  // the rows StaticOptimization records
+  const Eigen::Index rows = sm.time.size();
+  std::vector<Eigen::Index> frames;
+  for (Eigen::Index k = 0; k < rows; ++k) {
+    const Eigen::Index i = i_initial + k;
+    if (k == 0 || k == rows - 1 || i % s.step_interval == 0) frames.push_back(k);
+  }
+  const Eigen::Index nf = static_cast<Eigen::Index>(frames.size());
+  Eigen::VectorXd time(nf);
+  Eigen::MatrixXd q(nf, model.nq()), qd = Eigen::MatrixXd::Zero(nf, model.nq()), qdd = Eigen::MatrixXd::Zero(nf, model.nq());
+  for (int i = 0; i < model.nq(); ++i) q.col(i).setConstant(model.coordinates[i].default_value);
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    time[f] = sm.time[frames[f]];
+    for (std::size_t c = 0; c < model_of_col.size(); ++c) {
+      q(f, model_of_col[c]) = sm.q(frames[f], static_cast<Eigen::Index>(c));
+      qd(f, model_of_col[c]) = sm.qd(frames[f], static_cast<Eigen::Index>(c));
+      qdd(f, model_of_col[c]) = sm.qdd(frames[f], static_cast<Eigen::Index>(c));
+    }
+  }
+
+  std::vector<ExternalLoadSeries> loads;
+  if (!s.external_loads_file.empty()) {
+    const ExternalLoads el = read_external_loads(s.external_loads_file);
+    loads = external_load_series(model, el, time, q);
+  }
+
+  const StaticOptimizationModel so = make_static_optimization_model(model, s.use_muscle_physiology, as);
+  StaticOptimizationOptions so_opt;
+  so_opt.activation_exponent = s.activation_exponent;
+  StaticOptimizationSolver solver(so_opt);
+  Workspace ws(model);
+  StaticOptimizationFrame frame;
+  const Eigen::Index na = static_cast<Eigen::Index>(so.actuators.size());
+  Eigen::MatrixXd activation(nf, na), force(nf, na), passive(nf, static_cast<Eigen::Index>(so.passive.size()));
+  Eigen::VectorXd x_prev;
+  std::vector<Vec6> fext(model.nbodies(), Vec6::Zero());
+  StaticOptimizationRunSummary sum;
+  ctx.log(fmt::format("static optimization: {} frames ({} to {} s), {} actuators, {} free coordinates", nf,
+                      nf ? time[0] : 0.0, nf ? time[nf - 1] : 0.0, na, so.free_coordinates.size()));
+  const auto t0 = std::chrono::steady_clock::now();
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    const Eigen::VectorXd qi = q.row(f).transpose(), qdi = qd.row(f).transpose(), qddi = qdd.row(f).transpose();
+    std::fill(fext.begin(), fext.end(), Vec6::Zero());
+    if (!loads.empty()) {
+      forward_kinematics(model, ws, qi);
+      for (const auto& L : loads)
+        fext[L.body] += spatial_force_on_body(ws, L.body, L.force.row(f).transpose(), L.point.row(f).transpose(),
+                                              L.torque.row(f).transpose());
+    }
+    build_static_optimization_frame(so, ws, qi, qdi, qddi, loads.empty() ? nullptr : &fext, frame);
+    const StaticOptimizationFrameResult r = solver.solve(frame.problem, x_prev);
+    if (!r.ok()) {
+      ++sum.failed_frames;
+      const int c = r.worst_row >= 0 ? so.free_coordinates[r.worst_row] : -1;
+      ctx.warn(fmt::format("static optimization at t = {}: {}{}", time[f], r.message,
+                           c >= 0 ? fmt::format(" (worst: {} by {:.3g})", model.coordinates[c].name, r.max_violation) : ""));
+    }
+    sum.worst_violation = std::max(sum.worst_violation, r.max_violation);
+    sum.max_iterations = std::max(sum.max_iterations, r.iterations);
+    x_prev = r.x;
+    activation.row(f) = r.x.transpose();
+    force.row(f) = r.x.cwiseProduct(frame.optimal_force).transpose();
+    if (passive.cols()) passive.row(f) = frame.passive_force.transpose();
+  }
+  sum.frames = static_cast<int>(nf);
+  sum.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  rep.seconds = sum.solve_seconds;
+  if (summary) *summary = sum;
+
+  // activation file
+  Table act;
+  act.name = "Static Optimization";
+  act.time = time;
+  act.data = activation;
+  for (int j : so.actuators) act.labels.push_back(model.forces[j].name);
+  // force file: ForceSet order, then the external forces
+  Table frc;
+  frc.name = "ModelForces";
+  frc.time = time;
+  std::vector<Eigen::VectorXd> cols;
+  for (int i = 0; i < static_cast<int>(model.forces.size()); ++i) {
+    const Force& fo_ = model.forces[i];
+    if (!fo_.enabled) continue;
+    for (Eigen::Index j = 0; j < na; ++j)
+      if (so.actuators[j] == i) {
+        frc.labels.push_back(fo_.name);
+        cols.push_back(force.col(j));
+      }
+    for (std::size_t k = 0; k < so.passive.size(); ++k)
+      if (so.passive[k] == i) {
+        frc.labels.push_back(fo_.name);
+        cols.push_back(passive.col(static_cast<Eigen::Index>(k)));
+        Eigen::VectorXd pe(nf);
+        for (Eigen::Index f = 0; f < nf; ++f) pe[f] = coordinate_limit_energy(model, fo_, q(f, fo_.coordinate));
+        frc.labels.push_back("PotentialEnergy");
+        cols.push_back(pe);
+      }
+  }
+  for (const auto& L : loads) {
+    const std::string stem = model.bodies[L.body].name + "_" + L.name + "_";
+    const char* names[9] = {"Fx", "Fy", "Fz", "px", "py", "pz", "Tx", "Ty", "Tz"};
+    for (int k = 0; k < 9; ++k) {
+      frc.labels.push_back(stem + names[k]);
+      cols.push_back(k < 3 ? Eigen::VectorXd(L.force.col(k)) : k < 6 ? Eigen::VectorXd(L.point.col(k - 3)) : Eigen::VectorXd(L.torque.col(k - 6)));
+    }
+  }
+  frc.data.resize(nf, static_cast<Eigen::Index>(cols.size()));
+  for (std::size_t c = 0; c < cols.size(); ++c) frc.data.col(static_cast<Eigen::Index>(c)) = cols[c];
+
+  const std::string name = s.name.empty() ? "analysis" : s.name;
+  const std::string a_path = ctx.output_path(name + "_StaticOptimization_activation.sto", s.results_directory);
+  const std::string f_path = ctx.output_path(name + "_StaticOptimization_force.sto", s.results_directory);
+  write_sto(act, a_path);
+  write_sto(frc, f_path);
+  rep.outputs.push_back(a_path);
+  rep.outputs.push_back(f_path);
+  ctx.log(fmt::format("static optimization done: {:.1f} us per frame, {} frames without a solution",
+                      1e6 * sum.solve_seconds / std::max<Eigen::Index>(nf, 1), sum.failed_frames));
+  return rep;
+}
+
+}  // namespace cohort

@@ -1,0 +1,32 @@
+#pragma once
+// `cohort run-tool` for AnalyzeTool setups with a StaticOptimization analysis, as OpenSim 4.x's
+// AnalyzeTool + StaticOptimization (pipeline/run_so.cpp).
+#include <string>
+
+#include "model/muscle.hpp"
+#include "pipeline/run_tool.hpp"
+#include "pipeline/setup.hpp"
+
+namespace cohort {
+
+/// What the run did per frame, beyond the files (for tests and the quality record).
+struct StaticOptimizationRunSummary {
+  int frames = 0;
+  int failed_frames = 0;          ///< frames whose solve did not succeed
+  double worst_violation = 0;     ///< max |A x - b| over frames (N·m or N)
+  double solve_seconds = 0;       ///< building + solving the frames
+  int max_iterations = 0;         ///< most solver iterations in a frame
+};
+
+/// Runs the setup: coordinates (degrees -> radians), padding + low-pass when a cutoff is given,
+/// q̇ and q̈ as AnalyzeTool derives them, force_set_files appended or replacing the model's
+/// actuators, external loads, the frames AnalyzeTool records (the first and last row of the
+/// initial_time..final_time range and every row whose index is a multiple of step_interval),
+/// and writes `<name>_StaticOptimization_activation.sto` and `<name>_StaticOptimization_force.sto`
+/// in the results directory. `as`, when given, re-types every muscle (OpenSim's
+/// testStaticOptimization runs arm26 as Millard2012EquilibriumMuscle that way).
+RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options);
+RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options,
+                                           const MuscleKind* as, StaticOptimizationRunSummary* summary);
+
+}  // namespace cohort
