@@ -14,6 +14,8 @@
 #include "pipeline/sto.hpp"
 #include "pipeline/tool_common.hpp"
 #include "pipeline/trc.hpp"
+#include "pipeline/run_scale.hpp"
+#include "pipeline/run_so.hpp"
 #include "pipeline/stages.hpp"
 #include "solvers/inverse_kinematics.hpp"
 
@@ -91,8 +93,11 @@ RunToolReport run_tool(const std::string& setup_path, const RunToolOptions& opti
   const std::string& tool = setup.tool();
   if (tool == "InverseKinematicsTool") return run_ik(setup, options);
   if (tool == "InverseDynamicsTool") return run_inverse_dynamics_tool(setup, options);
+  if (tool == "ScaleTool") return run_scale_tool(setup, options);
+  if (tool == "AnalyzeTool") return run_static_optimization_tool(setup, options);
   throw setup.error(setup.node(), "cohort run-tool does not run <" + tool +
-                                      "> setups yet (it runs InverseKinematicsTool and InverseDynamicsTool)");
+                                      "> setups yet (it runs ScaleTool, InverseKinematicsTool, InverseDynamicsTool and "
+                                      "AnalyzeTool with StaticOptimization)");
 }
 
 }  // namespace cohort

@@ -39,6 +39,8 @@ class FrameCost final : public ceres::CostFunction {
     set_num_residuals(static_cast<int>(3 * markers_.size() + ctasks_.size() + coupler_rows_.size() + 3 * points_.size()));
     mutable_parameter_block_sizes()->push_back(static_cast<int>(free_.size()));
     T_ = Eigen::MatrixXd::Zero(model.nq(), free_.size());
+    free_col_.assign(model.nq(), -1);
+    for (std::size_t i = 0; i < free_.size(); ++i) free_col_[free_[i]] = static_cast<int>(i);
     Jp_ = Eigen::MatrixXd::Zero(3, model.nq());
     Jp2_ = Eigen::MatrixXd::Zero(3, model.nq());
   }
@@ -47,6 +49,11 @@ class FrameCost final : public ceres::CostFunction {
     base_ = base_q;
     targets_ = targets;
     frame_ = frame;
+    // OpenSim's marker goal is Σ w_i |e_i|² / Σ w_i over the markers present in the frame
+    double wsum = 0;
+    for (const auto& t : markers_)
+      if (t.weight > 0 && !targets->segment<3>(3 * t.marker).hasNaN()) wsum += t.weight;
+    marker_scale_ = wsum > 0 ? 1.0 / wsum : 1.0;
   }
 
   // full q from the free values (couplers applied), and dq/dx in T_
@@ -67,7 +74,8 @@ class FrameCost final : public ceres::CostFunction {
 
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     const bool jac = jacobians && jacobians[0];
-    expand(parameters[0], q_, jac);
+    const bool need_T = !eliminated_.empty();
+    expand(parameters[0], q_, jac && need_T);
     const int nf = static_cast<int>(free_.size());
     Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> J(
         jac ? jacobians[0] : nullptr, jac ? num_residuals() : 0, jac ? nf : 0);
@@ -82,15 +90,31 @@ class FrameCost final : public ceres::CostFunction {
         residuals[r] = residuals[r + 1] = residuals[r + 2] = 0;
         if (jac) J.middleRows(r, 3).setZero();
       } else {
-        const double sw = std::sqrt(t.weight);
+        const double sw = std::sqrt(t.weight * marker_scale_);
         const Vec3 p = ws_.X_GB[mk.body].apply(mk.location);
         const Vec3 e = sw * (p - x);
         residuals[r] = e.x();
         residuals[r + 1] = e.y();
         residuals[r + 2] = e.z();
         if (jac) {
-          point_jacobian(model_, ws_, mk.body, p, Jp_);
-          chain(Jp_, sw, J.middleRows(r, 3));
+          if (eliminated_.empty()) {
+            // straight into the free columns: d p / d q_k = v_k + w_k x p over the ancestors
+            J.middleRows(r, 3).setZero();
+            for (int body = mk.body; body > 0; body = model_.bodies[body].parent) {
+              const Joint& jt = model_.joints[body];
+              for (int k = jt.q_start; k < jt.q_start + jt.nq; ++k) {
+                const int c = free_col_[k];
+                if (c < 0) continue;
+                const Vec3 d = ws_.S_G.col(k).tail<3>() + ws_.S_G.col(k).head<3>().cross(p);
+                J(r, c) = sw * d.x();
+                J(r + 1, c) = sw * d.y();
+                J(r + 2, c) = sw * d.z();
+              }
+            }
+          } else {
+            point_jacobian(model_, ws_, mk.body, p, Jp_);
+            chain(Jp_, sw, J.middleRows(r, 3));
+          }
         }
       }
       r += 3;
@@ -101,8 +125,8 @@ class FrameCost final : public ceres::CostFunction {
       const double sw = std::sqrt(t.weight);
       residuals[r] = std::isnan(ref) ? 0.0 : sw * (q_[t.coordinate] - ref);
       if (jac) {
-        if (std::isnan(ref)) J.row(r).setZero();
-        else J.row(r) = sw * T_.row(t.coordinate);
+        J.row(r).setZero();
+        if (!std::isnan(ref)) add_row(J, r, t.coordinate, sw, need_T);
       }
       ++r;
     }
@@ -111,7 +135,11 @@ class FrameCost final : public ceres::CostFunction {
     for (const CoordinateCoupler* c : coupler_rows_) {
       const FunctionValue fv = c->function->eval(q_[c->independent[0]]);
       residuals[r] = sc * (q_[c->dependent] - c->scale_factor * fv.f);
-      if (jac) J.row(r) = sc * (T_.row(c->dependent) - c->scale_factor * fv.df * T_.row(c->independent[0]));
+      if (jac) {
+        J.row(r).setZero();
+        add_row(J, r, c->dependent, sc, need_T);
+        add_row(J, r, c->independent[0], -sc * c->scale_factor * fv.df, need_T);
+      }
       ++r;
     }
     for (const PointConstraintSpec* pc : points_) {
@@ -134,6 +162,13 @@ class FrameCost final : public ceres::CostFunction {
   const std::vector<int>& free() const { return free_; }
 
  private:
+  // J(r, :) += scale * dq_coord/dx
+  template <class M>
+  void add_row(M& J, int r, int coord, double scale, bool need_T) const {
+    if (need_T) J.row(r) += scale * T_.row(coord);
+    else if (free_col_[coord] >= 0) J(r, free_col_[coord]) += scale;
+  }
+
   // rows of d(residual)/dx from d(residual)/dq: a column gather when nothing is eliminated,
   // else the product with T = dq/dx
   template <class Out>
@@ -149,10 +184,12 @@ class FrameCost final : public ceres::CostFunction {
   const std::vector<IKMarkerTask>& markers_;
   const std::vector<IKCoordinateTask>& ctasks_;
   std::vector<int> free_, eliminated_;
+  std::vector<int> free_col_;  // per coordinate: its column among the free ones, or -1
   std::vector<const CoordinateCoupler*> coupler_rows_;
   std::vector<const PointConstraintSpec*> points_;
   bool penalize_couplers_ = false;
   double w_constraint_ = 1;
+  double marker_scale_ = 1;
   const Eigen::VectorXd* base_ = nullptr;
   const Eigen::VectorXd* targets_ = nullptr;
   int frame_ = 0;
