@@ -15,10 +15,13 @@
 #include <memory>
 #include <mutex>
 #include <ostream>
+#include <pugixml.hpp>
+#include <algorithm>
 
 #include "model/error.hpp"
 #include "model/osim_reader.hpp"
 #include "pipeline/external_loads.hpp"
+#include "pipeline/run_scale.hpp"
 #include "pipeline/sha256.hpp"
 #include "pipeline/stages.hpp"
 #include "pipeline/sto.hpp"
@@ -68,6 +71,11 @@ std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::stri
     }
   }
   add("emg", t.emg);
+  if (const SubjectSpec* sub = m.subject(t.subject); sub && m.has_stage("scale") && sub->model.empty()) {
+    add("static", sub->static_trial);
+    add("scale_setup", sub->scale_setup.empty() ? m.parameters.path("scale", "setup") : sub->scale_setup);
+    s += fmt::format("mass={} height={}\n", sub->mass_kg, sub->height_m);
+  }
   if (t.time) s += fmt::format("time={} {}\n", t.time->first, t.time->second);
   s += "stages=";
   for (const auto& st : m.stages) s += st + ",";
@@ -76,9 +84,65 @@ std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::stri
 
 struct SubjectModel {
   std::shared_ptr<const Model> model;
-  std::string path;
+  std::string path;        ///< the model file read (the generic one when the subject is scaled)
+  std::string scale_setup; ///< the ScaleTool setup when the subject is scaled here
   std::string error;
+  StageRecord scale;       ///< the scale stage, shared by the subject's trials
+  std::vector<QualityRecord> quality;
 };
+
+// the subject's ScaleTool setup with the manifest's model, static trial, mass and height, and
+// outputs named for the pipeline; written beside the subject's results as scale_setup.xml
+std::string effective_scale_setup(const Manifest& m, const SubjectSpec& s, const std::string& setup_path,
+                                  const fs::path& dir) {
+  pugi::xml_document doc;
+  if (!doc.load_file(setup_path.c_str())) throw InputError(setup_path, 0, "cannot read the ScaleTool setup");
+  pugi::xml_node tool = doc.document_element();
+  if (std::string(tool.name()) == "OpenSimDocument") tool = tool.child("ScaleTool");
+  if (!tool || std::string(tool.name()) != "ScaleTool") throw InputError(setup_path, 0, "expected a <ScaleTool> setup");
+  const fs::path folder = fs::path(setup_path).parent_path();
+  auto set = [](pugi::xml_node parent, const char* tag, const std::string& value) {
+    pugi::xml_node n = parent.child(tag);
+    if (!n) n = parent.append_child(tag);
+    n.text().set(value.c_str());
+  };
+  auto absolute = [&](pugi::xml_node n) {
+    if (!n) return;
+    std::string v = n.text().get();
+    v.erase(0, v.find_first_not_of(" \t\r\n"));
+    v.erase(v.find_last_not_of(" \t\r\n") + 1);
+    if (!v.empty() && v != "Unassigned" && fs::path(v).is_relative()) n.text().set((folder / v).lexically_normal().c_str());
+  };
+  set(tool, "mass", fmt::format("{}", s.mass_kg));
+  if (!std::isnan(s.height_m)) set(tool, "height", fmt::format("{}", 1000 * s.height_m));  // OpenSim: mm
+  pugi::xml_node gmm = tool.child("GenericModelMaker");
+  if (!gmm) gmm = tool.append_child("GenericModelMaker");
+  set(gmm, "model_file", m.model);
+  absolute(gmm.child("marker_set_file"));
+  for (const char* part : {"ModelScaler", "MarkerPlacer"}) {
+    pugi::xml_node p = tool.child(part);
+    if (!p) continue;
+    set(p, "marker_file", s.static_trial);
+    absolute(p.child("coordinate_file"));
+    for (pugi::xml_node ts : p.children("IKTaskSet"))
+      if (auto f = ts.attribute("file")) f.set_value((folder / f.value()).lexically_normal().c_str());
+  }
+  if (pugi::xml_node ms = tool.child("ModelScaler")) {
+    set(ms, "output_model_file", "scaled_only.osim");
+    set(ms, "output_scale_file", "scale_set.xml");
+  }
+  if (pugi::xml_node mp = tool.child("MarkerPlacer")) {
+    set(mp, "output_model_file", "scaled_model.osim");
+    set(mp, "output_motion_file", "static_pose.mot");
+    set(mp, "output_marker_file", "Unassigned");
+  }
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw InputError(dir.string(), 0, "cannot create the subject's output folder: " + ec.message());
+  const fs::path out = dir / "scale_setup.xml";
+  if (!doc.save_file(out.c_str())) throw InputError(out.string(), 0, "cannot write the effective scale setup");
+  return out.string();
+}
 
 class Progress {
  public:
@@ -293,6 +357,8 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
     const std::string model_path = s.model.empty() ? m.model : s.model;
     subject_ids[s.id] = store.subject(s.id, s.mass_kg, s.height_m, model_path);
     models[s.id].path = model_path;
+    if (m.has_stage("scale") && s.model.empty() && !s.static_trial.empty() && !std::isnan(s.mass_kg))
+      models[s.id].scale_setup = s.scale_setup.empty() ? m.parameters.path("scale", "setup") : s.scale_setup;
   }
   struct Job {
     const TrialSpec* spec;
@@ -332,12 +398,38 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
     if (!found) throw InputError(m.path, 0, "--trial " + n + ": no such trial in the manifest (expected SUBJECT/TRIAL)");
   sum.selected = static_cast<int>(jobs.size());
 
-  // subject models, once each, shared read-only by the subject's trials
-  for (const auto& j : jobs) {
-    SubjectModel& sm = models[j.spec->subject];
-    if (sm.model || !sm.error.empty()) continue;
+  // subject models, once each (scaled here when the subject can be), shared read-only by the
+  // subject's trials; subjects in parallel
+  std::vector<std::string> need;
+  for (const auto& j : jobs)
+    if (std::find(need.begin(), need.end(), j.spec->subject) == need.end()) need.push_back(j.spec->subject);
+  const int workers_models = opt.workers > 0 ? opt.workers : omp_get_num_procs();
+#pragma omp parallel for schedule(dynamic, 1) num_threads(workers_models)
+  for (int k = 0; k < static_cast<int>(need.size()); ++k) {
+    SubjectModel& sm = models[need[k]];
+    const SubjectSpec& spec = *m.subject(need[k]);
     try {
-      sm.model = std::make_shared<const Model>(read_osim(sm.path));
+      if (!sm.scale_setup.empty()) {
+        const auto t0 = Clock::now();
+        const fs::path dir = fs::path(m.output) / spec.id;
+        const std::string eff = effective_scale_setup(m, spec, sm.scale_setup, dir);
+        RunToolOptions ro;
+        ro.out_dir = dir.string();
+        ScaleToolOutcome so = scale_tool(SetupFile(eff), ro);
+        sm.model = std::make_shared<const Model>(so.placed_applied ? std::move(so.placed) : std::move(so.scaled));
+        sm.scale = {"scale", "done", 0, since(t0),
+                    fmt::format("scaled once for subject {} ({} measurements)", spec.id, so.measured.size())};
+        if (so.placed_applied) {
+          sm.quality.push_back({"scale_static_marker_error_max_m", so.pose.max_error,
+                                m.parameters.number("quality", "marker_error_max_m"),
+                                so.pose.max_error <= m.parameters.number("quality", "marker_error_max_m")});
+          sm.quality.push_back({"scale_static_marker_error_rms_m", so.pose.rms_error,
+                                m.parameters.number("quality", "marker_error_rms_m"),
+                                so.pose.rms_error <= m.parameters.number("quality", "marker_error_rms_m")});
+        }
+      } else {
+        sm.model = std::make_shared<const Model>(read_osim(sm.path));
+      }
     } catch (const std::exception& e) {
       sm.error = e.what();
     }
@@ -357,10 +449,14 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
       tr = store.start_trial(j.trial_id, run_id, ps, j.inputs);
       if (!sm.model) {
         o.ok = false;
-        o.stage = "model";
+        o.stage = sm.scale_setup.empty() ? "model" : "scale";
         o.error = sm.error;
       } else {
         o = run_trial(sh, *j.spec, *sm.model, progress);
+        if (!sm.scale_setup.empty()) {
+          o.stages.insert(o.stages.begin(), sm.scale);
+          o.quality.insert(o.quality.begin(), sm.quality.begin(), sm.quality.end());
+        }
       }
       store.finish_trial(tr, o);
     } catch (const std::exception& e) {

@@ -38,7 +38,7 @@ const std::vector<std::string>& all_stages() {
   return s;
 }
 const std::vector<std::string>& available_stages() {
-  static const std::vector<std::string> s{"ik", "id"};
+  static const std::vector<std::string> s{"scale", "ik", "id"};
   return s;
 }
 
@@ -107,6 +107,7 @@ class ManifestLoader {
     }
     read_parameters(root, exp, m);
     read_subjects(root, m);
+    if (m.has_stage("scale") && !default_stages_) check_scaling(m);
     read_trials(root, m);
     read_patterns(root, m);
     check_trials(m);
@@ -117,6 +118,7 @@ class ManifestLoader {
  private:
   std::string path_, folder_;
   std::vector<std::string> problems_;
+  bool default_stages_ = false;
 
   void problem(int line, const std::string& key, const std::string& what) {
     problems_.push_back(line > 0 ? fmt::format("{}:{}: {}: {}", path_, line, key, what)
@@ -174,7 +176,9 @@ class ManifestLoader {
   void read_stages(const toml::table& exp, Manifest& m) {
     const toml::node* n = exp.get("stages");
     if (!n) {
-      m.stages = available_stages();  // every stage the inputs allow (per trial)
+      // every stage the inputs allow: scale is then done for the subjects that can be scaled
+      m.stages = available_stages();
+      default_stages_ = true;
       return;
     }
     const toml::array* a = n->as_array();
@@ -195,7 +199,7 @@ class ManifestLoader {
         problem(line_of(e), "experiment.stages", "unknown stage '" + *s + "' (stages: scale, ik, id, so, cmc, emg)");
       else if (std::find(avail.begin(), avail.end(), *s) == avail.end())
         problem(line_of(e), "experiment.stages",
-                "stage '" + *s + "' does not exist yet in cohort " COHORT_VERSION " (available: ik, id)");
+                "stage '" + *s + "' does not exist yet in cohort " COHORT_VERSION " (available: scale, ik, id)");
       else
         asked.insert(*s);
     }
@@ -277,7 +281,8 @@ class ManifestLoader {
           text << key.str() << " = \"" << *s << "\"\n";
           // a named file: its content is part of the set
           if (!s->empty() && (std::string(key.str()).find("task_set") != std::string::npos ||
-                              std::string(key.str()).find("file") != std::string::npos)) {
+                              std::string(key.str()).find("file") != std::string::npos ||
+                              std::string(key.str()) == "setup")) {
             const std::string p = resolve(*s);
             if (!fs::exists(p))
               problems_.push_back(fmt::format("{}: parameters.{}.{}: file '{}' does not exist", path_, sec.str(),
@@ -320,7 +325,7 @@ class ManifestLoader {
     std::set<std::string> seen;
     for (const auto& e : *a) {
       const toml::table& t = *e.as_table();
-      check_keys(t, {"id", "mass_kg", "height_m", "static", "scale_setup", "model", "measurements"}, "subject.");
+      check_keys(t, {"id", "mass_kg", "height_m", "static", "scale_setup", "model"}, "subject.");
       SubjectSpec s;
       s.line = line_of(t);
       s.id = str(t, "id", "subject.id", true);
@@ -331,9 +336,20 @@ class ManifestLoader {
       s.model = file(t, "model", "subject.model", false);
       if (!s.id.empty() && !seen.insert(s.id).second) problem(s.line, "subject.id", "a second subject '" + s.id + "'");
       if (!std::isnan(s.mass_kg) && !(s.mass_kg > 0)) problem(s.line, "subject.mass_kg", "must be positive");
-      if (m.has_stage("scale") && s.model.empty() && s.static_trial.empty())
-        problem(s.line, "subject " + s.id, "has no static trial (needed by stage 'scale') and no scaled model");
       m.subjects.push_back(s);
+    }
+  }
+
+  // stage 'scale' asked explicitly: every subject without a scaled model needs a static
+  // trial, a mass and a ScaleTool setup (its own or parameters.scale.setup)
+  void check_scaling(const Manifest& m) {
+    const bool shared = !m.parameters.string("scale", "setup").empty();
+    for (const auto& s : m.subjects) {
+      if (!s.model.empty()) continue;
+      if (s.static_trial.empty()) problem(s.line, "subject " + s.id, "has no static trial (needed by stage 'scale') and no scaled model");
+      if (std::isnan(s.mass_kg)) problem(s.line, "subject " + s.id, "has no mass_kg (needed by stage 'scale')");
+      if (s.scale_setup.empty() && !shared)
+        problem(s.line, "subject " + s.id, "has no scale_setup, and parameters.scale.setup is empty (stage 'scale' needs one)");
     }
   }
 

@@ -2,6 +2,7 @@
 // real command line; kill -9 in the middle and resume; failing trials isolated; rerun;
 // readers beside a writer; workers do not change the numbers.
 #include <gtest/gtest.h>
+#include <pugixml.hpp>
 #include <signal.h>
 #include <sqlite3.h>
 #include <sys/wait.h>
@@ -389,6 +390,56 @@ TEST(Manifest, PatternTrialsAndTheParameterHash) {
   EXPECT_NE(m.parameters.sha256(), m2.parameters.sha256());
   EXPECT_EQ(m2.parameters.number("id", "lowpass_cutoff_hz"), 8.0);
   EXPECT_EQ(m.parameters.sha256(), load_manifest((dir / "manifest.toml").string()).parameters.sha256());
+}
+
+}  // namespace
+}  // namespace cohort
+
+namespace cohort {
+namespace {
+
+TEST(Batch, ScalesEachSubjectOnceFromItsStaticTrialAndUsesTheScaledModel) {
+  // the subject's static trial, mass and height with the tutorial's ScaleTool setup: the
+  // scaled model's markers equal OpenSim 4.6's (../shared/reference/opensim46/gait2354_walk/scale)
+  REQUIRE_REFERENCE();
+  const auto R = test::reference_dir() / "gait2354_walk";
+  const auto dir = test::temp_dir("batchscale");
+  std::ostringstream m;
+  m << "[experiment]\nmodel = \"" << (R / "gait2354_simbody.osim").string() << "\"\noutput = \"out\"\n"
+    << "[parameters.scale]\nsetup = \"" << (R / "subject01_Setup_Scale.xml").string() << "\"\n"
+    << "[parameters.ik]\ntask_set = \"" << (R / "subject01_Setup_IK.xml").string() << "\"\n"
+    << "[[subject]]\nid = \"subject01\"\nmass_kg = 72.6\nheight_m = 1.8034\nstatic = \""
+    << (R / "subject01_static.trc").string() << "\"\n";
+  for (const char* id : {"walk1", "walk1b"})
+    m << "[[trial]]\nsubject = \"subject01\"\nid = \"" << id << "\"\nmarkers = \"" << (R / "subject01_walk1.trc").string()
+      << "\"\nexternal_loads = \"" << (R / "subject01_walk1_grf.xml").string() << "\"\ntime = [0.4, 0.8]\n";
+  std::ofstream(dir / "manifest.toml") << m.str();
+  ASSERT_EQ(sh(cohort_cmd("run " + (dir / "manifest.toml").string(), dir / "log.txt")), 0) << slurp(dir / "log.txt");
+  const fs::path scaled = dir / "out/subject01/scaled_model.osim";
+  ASSERT_TRUE(fs::exists(scaled));
+  const fs::path db = dir / "out/results.db";
+  EXPECT_EQ(scalar(db, "SELECT COUNT(*) FROM stage_result WHERE stage = 'scale' AND status = 'done'"), "2");
+  // scaled once: both trials carry the same scale record
+  EXPECT_EQ(scalar(db, "SELECT COUNT(DISTINCT wall_s) FROM stage_result WHERE stage = 'scale'"), "1");
+  // markers of the model the trials used vs OpenSim 4.6's marker-placed model
+  pugi::xml_document a, b;
+  ASSERT_TRUE(a.load_file(scaled.c_str()));
+  ASSERT_TRUE(b.load_file((test::reference46_dir() / "gait2354_walk/scale/subject01_simbody.osim").c_str()));
+  int compared = 0;
+  for (const auto& n : b.select_nodes("//MarkerSet/objects/Marker")) {
+    const std::string name = n.node().attribute("name").value();
+    const auto other = a.select_node(("//MarkerSet/objects/Marker[@name='" + name + "']").c_str());
+    ASSERT_TRUE(other) << name;
+    std::istringstream pa(other.node().child("location").text().get()), pb(n.node().child("location").text().get());
+    for (int k = 0; k < 3; ++k) {
+      double x, y;
+      pa >> x;
+      pb >> y;
+      EXPECT_NEAR(x, y, 1e-4) << name;
+    }
+    ++compared;
+  }
+  EXPECT_GE(compared, 39);
 }
 
 }  // namespace
