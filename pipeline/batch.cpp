@@ -15,6 +15,8 @@
 #include <memory>
 #include <mutex>
 #include <ostream>
+#include <fstream>
+#include <sstream>
 #include <pugixml.hpp>
 #include <algorithm>
 
@@ -22,6 +24,7 @@
 #include "model/osim_reader.hpp"
 #include "pipeline/external_loads.hpp"
 #include "pipeline/run_scale.hpp"
+#include "pipeline/run_so.hpp"
 #include "pipeline/sha256.hpp"
 #include "pipeline/stages.hpp"
 #include "pipeline/sto.hpp"
@@ -111,21 +114,22 @@ std::string effective_scale_setup(const Manifest& m, const SubjectSpec& s, const
     std::string v = n.text().get();
     v.erase(0, v.find_first_not_of(" \t\r\n"));
     v.erase(v.find_last_not_of(" \t\r\n") + 1);
-    if (!v.empty() && v != "Unassigned" && fs::path(v).is_relative()) n.text().set((folder / v).lexically_normal().c_str());
+    if (!v.empty() && v != "Unassigned" && fs::path(v).is_relative())
+      n.text().set(fs::absolute(folder / v).lexically_normal().c_str());
   };
   set(tool, "mass", fmt::format("{}", s.mass_kg));
   if (!std::isnan(s.height_m)) set(tool, "height", fmt::format("{}", 1000 * s.height_m));  // OpenSim: mm
   pugi::xml_node gmm = tool.child("GenericModelMaker");
   if (!gmm) gmm = tool.append_child("GenericModelMaker");
-  set(gmm, "model_file", m.model);
+  set(gmm, "model_file", fs::absolute(m.model).lexically_normal().string());
   absolute(gmm.child("marker_set_file"));
   for (const char* part : {"ModelScaler", "MarkerPlacer"}) {
     pugi::xml_node p = tool.child(part);
     if (!p) continue;
-    set(p, "marker_file", s.static_trial);
+    set(p, "marker_file", fs::absolute(s.static_trial).lexically_normal().string());
     absolute(p.child("coordinate_file"));
     for (pugi::xml_node ts : p.children("IKTaskSet"))
-      if (auto f = ts.attribute("file")) f.set_value((folder / f.value()).lexically_normal().c_str());
+      if (auto f = ts.attribute("file")) f.set_value(fs::absolute(folder / f.value()).lexically_normal().c_str());
   }
   if (pugi::xml_node ms = tool.child("ModelScaler")) {
     set(ms, "output_model_file", "scaled_only.osim");
@@ -213,7 +217,44 @@ void record_quality(TrialOutcome& o, const std::string& metric, double value, do
 }
 
 // the chain of one trial; every exception ends it as failed at the stage it came from
-TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model, Progress& progress) {
+// the AnalyzeTool setup of a trial's static optimization, written beside its results (it can
+// be run again with `cohort run-tool`)
+std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& model_path, const fs::path& dir,
+                     const std::optional<std::pair<double, double>>& range) {
+  const ParameterSet& P = m.parameters;
+  // absolute paths: the setup resolves relative ones against its own folder
+  auto abs = [](const std::string& p) { return p.empty() ? p : fs::absolute(p).lexically_normal().string(); };
+  std::ostringstream x;
+  x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n<AnalyzeTool name=\"so\">\n"
+    << "  <model_file>" << abs(model_path) << "</model_file>\n"
+    << "  <replace_force_set>false</replace_force_set>\n"
+    << "  <force_set_files>" << abs(P.path("so", "force_set")) << "</force_set_files>\n"
+    << "  <results_directory>" << abs(dir.string()) << "</results_directory>\n";
+  if (range) x << "  <initial_time>" << fmt::format("{}", range->first) << "</initial_time>\n  <final_time>"
+               << fmt::format("{}", range->second) << "</final_time>\n";
+  x << "  <AnalysisSet name=\"Analyses\"><objects><StaticOptimization name=\"StaticOptimization\">\n"
+    << "    <on>true</on>\n";
+  if (range) x << "    <start_time>" << fmt::format("{}", range->first) << "</start_time>\n    <end_time>"
+               << fmt::format("{}", range->second) << "</end_time>\n";
+  x << "    <step_interval>" << static_cast<int>(P.number("so", "step_interval")) << "</step_interval>\n"
+    << "    <use_model_force_set>true</use_model_force_set>\n"
+    << "    <activation_exponent>" << fmt::format("{}", P.number("so", "activation_exponent")) << "</activation_exponent>\n"
+    << "    <use_muscle_physiology>" << (P.boolean("so", "use_muscle_physiology") ? "true" : "false")
+    << "</use_muscle_physiology>\n"
+    << "  </StaticOptimization></objects></AnalysisSet>\n"
+    << "  <external_loads_file>" << abs(t.external_loads) << "</external_loads_file>\n"
+    << "  <coordinates_file>" << abs((dir / "ik.mot").string()) << "</coordinates_file>\n"
+    << "  <lowpass_cutoff_frequency_for_coordinates>" << fmt::format("{}", P.number("so", "lowpass_cutoff_hz"))
+    << "</lowpass_cutoff_frequency_for_coordinates>\n"
+    << "</AnalyzeTool>\n</OpenSimDocument>\n";
+  const fs::path p = dir / "so_setup.xml";
+  std::ofstream(p) << x.str();
+  if (!fs::exists(p)) throw InputError(p.string(), 0, "cannot write the static optimization setup");
+  return p.string();
+}
+
+TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model, const std::string& model_path,
+                       Progress& progress) {
   const Manifest& m = *sh.manifest;
   const ParameterSet& P = m.parameters;
   TrialOutcome o;
@@ -284,6 +325,39 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
         if (std::isfinite(r.moment) && r.com_height > 0)
           record_quality(o, "id_residual_moment_fraction", r.moment / (weight * r.com_height),
                          P.number("quality", "residual_moment_fraction"));
+      }
+    }
+    if (m.has_stage("so")) {
+      stage = "so";
+      progress.stage(key, stage);
+      const auto t0 = Clock::now();
+      int muscles = 0;
+      for (const auto& f : model.forces) muscles += f.category == Force::Category::Muscle;
+      if (muscles == 0) {
+        o.stages.push_back({"so", "skipped", 0, 0, "the model has no muscles"});
+      } else {
+        // the AnalyzeTool reads the kinematics from the trial's ik.mot
+        std::error_code ec;
+        fs::create_directories(dir, ec);
+        if (!fs::exists(dir / "ik.mot")) write_sto(ik.motion, (dir / "ik.mot").string());
+        const std::string setup = so_setup(m, t, model_path, dir, t.time);
+        RunToolOptions ro;
+        StaticOptimizationRunSummary summary;
+        const RunToolReport rep = run_static_optimization_tool(SetupFile(setup), ro, nullptr, &summary);
+        for (const auto& w : rep.warnings) warn(w);
+        for (const auto& [from, to] : {std::pair<const char*, const char*>{"so_StaticOptimization_activation.sto", "so_activation.sto"},
+                                       {"so_StaticOptimization_force.sto", "so_force.sto"}}) {
+          const fs::path a = dir / from, b = dir / to;
+          fs::rename(a, b, ec);
+          if (ec) throw InputError(a.string(), 0, "cannot rename the static optimization output: " + ec.message());
+          o.series.push_back({"so", to, read_sto(b.string())});
+        }
+        o.stages.push_back({"so", summary.failed_frames ? "done" : "done", summary.max_iterations, since(t0),
+                            summary.failed_frames ? fmt::format("{} of {} frames without a solution", summary.failed_frames,
+                                                                summary.frames)
+                                                  : ""});
+        record_quality(o, "so_failed_frame_fraction",
+                       summary.frames ? double(summary.failed_frames) / summary.frames : 0.0, 0.0);
       }
     }
     o.ok = true;
@@ -417,6 +491,7 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
         ro.out_dir = dir.string();
         ScaleToolOutcome so = scale_tool(SetupFile(eff), ro);
         sm.model = std::make_shared<const Model>(so.placed_applied ? std::move(so.placed) : std::move(so.scaled));
+        sm.path = (dir / (so.placed_applied ? "scaled_model.osim" : "scaled_only.osim")).string();
         sm.scale = {"scale", "done", 0, since(t0),
                     fmt::format("scaled once for subject {} ({} measurements)", spec.id, so.measured.size())};
         if (so.placed_applied) {
@@ -452,7 +527,7 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
         o.stage = sm.scale_setup.empty() ? "model" : "scale";
         o.error = sm.error;
       } else {
-        o = run_trial(sh, *j.spec, *sm.model, progress);
+        o = run_trial(sh, *j.spec, *sm.model, sm.path, progress);
         if (!sm.scale_setup.empty()) {
           o.stages.insert(o.stages.begin(), sm.scale);
           o.quality.insert(o.quality.begin(), sm.quality.begin(), sm.quality.end());

@@ -38,7 +38,7 @@ const std::vector<std::string>& all_stages() {
   return s;
 }
 const std::vector<std::string>& available_stages() {
-  static const std::vector<std::string> s{"scale", "ik", "id"};
+  static const std::vector<std::string> s{"scale", "ik", "id", "so"};
   return s;
 }
 
@@ -106,6 +106,10 @@ class ManifestLoader {
       read_stages(*exp, m);
     }
     read_parameters(root, exp, m);
+    // default stages: static optimization only when the parameter set gives it its reserve and
+    // residual actuators (a floating-base model has no solution without them)
+    if (default_stages_ && problems_.empty() && m.parameters.string("so", "force_set").empty())
+      m.stages.erase(std::remove(m.stages.begin(), m.stages.end(), "so"), m.stages.end());
     read_subjects(root, m);
     if (m.has_stage("scale") && !default_stages_) check_scaling(m);
     read_trials(root, m);
@@ -199,7 +203,7 @@ class ManifestLoader {
         problem(line_of(e), "experiment.stages", "unknown stage '" + *s + "' (stages: scale, ik, id, so, cmc, emg)");
       else if (std::find(avail.begin(), avail.end(), *s) == avail.end())
         problem(line_of(e), "experiment.stages",
-                "stage '" + *s + "' does not exist yet in cohort " COHORT_VERSION " (available: scale, ik, id)");
+                "stage '" + *s + "' does not exist yet in cohort " COHORT_VERSION " (available: scale, ik, id, so)");
       else
         asked.insert(*s);
     }
@@ -207,6 +211,8 @@ class ManifestLoader {
       if (asked.count(s)) m.stages.push_back(s);
     if (m.has_stage("id") && !m.has_stage("ik"))
       problem(line_of(*n), "experiment.stages", "stage 'id' needs the coordinates of stage 'ik'");
+    if (m.has_stage("so") && !m.has_stage("ik"))
+      problem(line_of(*n), "experiment.stages", "stage 'so' needs the coordinates of stage 'ik'");
   }
 
   // defaults <- parameter file <- [parameters.*]; every key must exist in the defaults
@@ -282,7 +288,7 @@ class ManifestLoader {
           // a named file: its content is part of the set
           if (!s->empty() && (std::string(key.str()).find("task_set") != std::string::npos ||
                               std::string(key.str()).find("file") != std::string::npos ||
-                              std::string(key.str()) == "setup")) {
+                              std::string(key.str()) == "setup" || std::string(key.str()) == "force_set")) {
             const std::string p = resolve(*s);
             if (!fs::exists(p))
               problems_.push_back(fmt::format("{}: parameters.{}.{}: file '{}' does not exist", path_, sec.str(),
@@ -311,6 +317,10 @@ class ManifestLoader {
       if (!(ps.number("ik", "accuracy") > 0)) problems_.push_back(path_ + ": parameters.ik.accuracy: must be positive");
       if (ps.number("ik", "max_iterations") < 1)
         problems_.push_back(path_ + ": parameters.ik.max_iterations: must be at least 1");
+      if (ps.number("so", "step_interval") < 1)
+        problems_.push_back(path_ + ": parameters.so.step_interval: must be at least 1");
+      if (!(ps.number("so", "activation_exponent") >= 1))
+        problems_.push_back(path_ + ": parameters.so.activation_exponent: must be at least 1");
     }
   }
 

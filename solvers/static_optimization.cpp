@@ -3,6 +3,8 @@
 #include "solvers/static_optimization.hpp"
 
 #include <IpIpoptApplication.hpp>
+
+#include <mutex>
 #include <IpSolveStatistics.hpp>
 #include <IpTNLP.hpp>
 
@@ -132,6 +134,14 @@ class SoNlp : public Ipopt::TNLP {
 
 }  // namespace
 
+// Debian's Ipopt solves its linear systems with sequential MUMPS, which keeps global state and
+// is not thread-safe: every Ipopt call of the process goes through this lock (the parallel
+// workers of a batch run then take turns for the frames that reach Ipopt).
+std::mutex& ipopt_mutex() {
+  static std::mutex m;
+  return m;
+}
+
 struct StaticOptimizationSolver::Impl {
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app;
   Eigen::VectorXd last;
@@ -142,6 +152,7 @@ StaticOptimizationSolver::StaticOptimizationSolver(const StaticOptimizationOptio
     : options_(options), impl_(std::make_unique<Impl>()) {
   const std::string why = options.validate();
   if (!why.empty()) throw std::invalid_argument("StaticOptimizationOptions: " + why);
+  std::lock_guard<std::mutex> lock(ipopt_mutex());
   impl_->app = IpoptApplicationFactory();
   auto& o = *impl_->app->Options();
   o.SetIntegerValue("print_level", 0);
@@ -160,7 +171,10 @@ StaticOptimizationSolver::StaticOptimizationSolver(const StaticOptimizationOptio
   impl_->app->Initialize();
 }
 
-StaticOptimizationSolver::~StaticOptimizationSolver() = default;
+StaticOptimizationSolver::~StaticOptimizationSolver() {
+  std::lock_guard<std::mutex> lock(ipopt_mutex());
+  impl_.reset();
+}
 
 StaticOptimizationFrameResult StaticOptimizationSolver::solve(const StaticOptimizationProblem& P,
                                                               const Eigen::VectorXd& x0_in) {
@@ -177,7 +191,9 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve(const StaticOptimi
   Eigen::VectorXd x0 = x0_in.size() == n ? x0_in : Eigen::VectorXd::Zero(n);
   for (Eigen::Index i = 0; i < n; ++i) x0[i] = std::min(P.upper[i], std::max(P.lower[i], x0[i]));
   Ipopt::SmartPtr<SoNlp> nlp = new SoNlp(P, options_.activation_exponent, x0);
+  std::unique_lock<std::mutex> lock(ipopt_mutex());
   const Ipopt::ApplicationReturnStatus st = impl_->app->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(nlp)));
+  lock.unlock();
   StaticOptimizationFrameResult r;
   r.x = nlp->x.size() == n ? nlp->x : x0;
   r.objective = nlp->objective;

@@ -330,7 +330,7 @@ TEST(Manifest, ReportsEveryProblemAtOnceWithFileKeyAndLine) {
   std::ofstream(dir / "manifest.toml") << "[experiment]\n"
                                           "name = \"bad\"\n"
                                           "model = \"model.osim\"\n"
-                                          "stages = [\"ik\", \"so\"]\n"
+                                          "stages = [\"ik\", \"cmc\"]\n"
                                           "colour = \"blue\"\n"
                                           "[parameters.ik]\n"
                                           "acuracy = 1e-6\n"
@@ -353,7 +353,7 @@ TEST(Manifest, ReportsEveryProblemAtOnceWithFileKeyAndLine) {
     FAIL() << "no error";
   } catch (const ManifestError& e) {
     const std::string w = e.what();
-    EXPECT_NE(w.find(":4: experiment.stages: stage 'so' does not exist yet"), std::string::npos) << w;
+    EXPECT_NE(w.find(":4: experiment.stages: stage 'cmc' does not exist yet"), std::string::npos) << w;
     EXPECT_NE(w.find(":5: experiment.colour: unknown key"), std::string::npos) << w;
     EXPECT_NE(w.find(":7: parameters.ik.acuracy: unknown key"), std::string::npos) << w;
     EXPECT_NE(w.find("missing.trc' does not exist"), std::string::npos) << w;
@@ -440,6 +440,41 @@ TEST(Batch, ScalesEachSubjectOnceFromItsStaticTrialAndUsesTheScaledModel) {
     ++compared;
   }
   EXPECT_GE(compared, 39);
+}
+
+}  // namespace
+}  // namespace cohort
+
+namespace cohort {
+namespace {
+
+TEST(Batch, StaticOptimizationStageInParallelWorkers) {
+  // stage so with the tutorial's reserves, 2 workers (Ipopt's MUMPS is not thread-safe: the
+  // solver serialises it); each trial's so files equal run-tool on the setup it leaves behind
+  REQUIRE_REFERENCE();
+  const Walk w = gait10dof();
+  const auto dir = test::temp_dir("batchso");
+  const fs::path m = write_manifest(dir, w, 4, "",
+                                    "[parameters.so]\nforce_set = \"" + (w.dir / "CMC/gait10dof_Reserve_Actuators.xml").string() + "\"\n");
+  std::string text = slurp(m);
+  text.replace(text.find("output = \"out\""), 14, "output = \"out\"\nstages = [\"ik\", \"id\", \"so\"]");
+  std::ofstream(m) << text;
+  ASSERT_EQ(sh(cohort_cmd("run " + m.string() + " --workers 2", dir / "log.txt")), 0) << slurp(dir / "log.txt");
+  const fs::path db = dir / "out/results.db";
+  EXPECT_EQ(scalar(db, "SELECT COUNT(*) FROM stage_result WHERE stage = 'so' AND status = 'done'"), "4");
+  const fs::path t = dir / "out/S01/walk01";
+  const Table act = read_sto((t / "so_activation.sto").string());
+  EXPECT_GT(act.cols(), 18);
+  for (const char* muscle : {"soleus_r", "hamstrings_l", "vasti_r"}) {
+    const int c = act.column(muscle);
+    ASSERT_GE(c, 0) << muscle;
+    EXPECT_GE(act.data.col(c).minCoeff(), 0.0);
+    EXPECT_LE(act.data.col(c).maxCoeff(), 1.0 + 1e-9);
+  }
+  ASSERT_EQ(sh(cohort_cmd("run-tool " + (t / "so_setup.xml").string() + " --out " + (dir / "rt").string(), dir / "rt.txt")), 0)
+      << slurp(dir / "rt.txt");
+  EXPECT_EQ(slurp(t / "so_activation.sto"), slurp(dir / "rt/so_StaticOptimization_activation.sto"));
+  EXPECT_EQ(slurp(t / "so_force.sto"), slurp(dir / "rt/so_StaticOptimization_force.sto"));
 }
 
 }  // namespace
