@@ -60,6 +60,7 @@ void Model::finalize() {
       throw InputError(where, j.line, "joint '" + j.name + "': its parent must come before its child");
     body.parent = j.parent;
     j.child = b;
+    j.X_MB = j.X_BM.inverse();
     if (!std::isfinite(body.mass) || body.mass < 0)
       throw InputError(where, body.line,
                        "body '" + body.name + "': mass must be a finite non-negative number");

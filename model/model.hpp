@@ -57,6 +57,7 @@ struct Joint {
   int child = -1;    ///< child body (= the joint's index)
   Transform X_PF;    ///< the joint's parent frame F in the parent body
   Transform X_BM;    ///< the joint's child frame M in the child body
+  Transform X_MB;    ///< X_BM.inverse(), filled by Model::finalize (kinematics reads it)
   int q_start = 0;   ///< first coordinate index in q
   int nq = 0;        ///< number of coordinates (= mobilities; q̇ = u for every joint)
   std::vector<int> coordinates;      ///< model coordinate indices, in the joint's order
