@@ -1,4 +1,5 @@
-// Muscle paths: active points, wrapping (GeometryPath::applyWrapObjects, WrapCylinder::wrapLine),
+// Muscle paths: active points, wrapping (GeometryPath::applyWrapObjects, WrapCylinder::wrapLine,
+// WrapEllipsoid::wrapLine, WrapSphere::wrapLine, WrapTorus::wrapLine),
 // length, lengthening speed and moment arms. See geometry_path.hpp.
 #include "model/geometry_path.hpp"
 
@@ -678,7 +679,206 @@ int wrap_ellipsoid(const WrapObject& wo, const std::string& method, const Vec3& 
   return kMandatoryWrap;
 }
 
-bool wrap_supported(const WrapObject& wo) { return wo.type == "WrapCylinder" || wo.type == "WrapEllipsoid"; }
+// WrapSphere::wrapLine in the sphere's frame (centre at the origin). As in OpenSim, a path wraps
+// only when its straight segment enters the sphere; a quadrant then picks the side the path goes
+// round (the tangent points whose sum points along the quadrant axis), and a "far side" wrap
+// reports the surface length -(2 pi - angle) r, negative, as WrapSphere.cpp does.
+int wrap_sphere(const WrapObject& wo, const Vec3& a1, const Vec3& a2, WrapOut& w) {
+  const double radius = wo.radius;
+  int axis, sign;
+  quadrant_of(wo.quadrant, axis, sign);
+  int code = kWrapped;
+  bool far_side = false;
+  if (a1.norm() < radius || a2.norm() < radius) return kInsideRadius;
+
+  // the segment's intersections with the sphere
+  const Vec3 ri = a1 - a2, mp = -a2;
+  const double aa = ri.dot(ri), bb = -2.0 * mp.dot(ri), cc = mp.dot(mp) - radius * radius;
+  const double disc = bb * bb - 4.0 * aa * cc;
+  if (disc < 0.0) return kNoWrap;
+  const double l1 = (-bb + std::sqrt(disc)) / (2.0 * aa), l2 = (-bb - std::sqrt(disc)) / (2.0 * aa);
+  if (!(0.0 < l1 && l1 < 1.0) || !(0.0 < l2 && l2 < 1.0)) return kNoWrap;
+  if (l1 < l2) return kNoWrap;
+
+  Vec3 p1p2, np2;
+  normalize_or_zero(a1 - a2, p1p2);
+  normalize_or_zero(a2, np2);
+  const Vec3 hp2 = p1p2.cross(np2);
+  // OpenSim reuses the previous wrap's tangent points when the line passes (within 1e-5) through
+  // the centre; without that history the plane of the wrap is undefined: no wrap.
+  if (hp2.norm() < 0.00001) return kNoWrap;
+  Vec3 n;
+  normalize_or_zero(hp2, n);
+
+  // tangent point candidates: from each end, the lines at asin(r/|a|) to the centre direction
+  auto tangents = [&](const Vec3& a, Vec3& ra, Vec3& rb) {
+    Vec3 y;
+    normalize_or_zero(-a, y);
+    const Vec3 z = n.cross(y);
+    const double ang = std::asin(radius / a.norm()), c = std::cos(ang), s = std::sin(ang);
+    const double reach = a.norm() * std::cos(ang);
+    ra = a + (c * y - s * z) * reach;
+    rb = a + (c * y + s * z) * reach;
+  };
+  Vec3 r1a, r1b, r2a, r2b;
+  tangents(a1, r1a, r1b);
+  tangents(a2, r2a, r2b);
+  Vec3 r1am, r1bm, r2am, r2bm;
+  normalize_or_zero(r1a, r1am);
+  normalize_or_zero(r1b, r1bm);
+  normalize_or_zero(r2a, r2am);
+  normalize_or_zero(r2b, r2bm);
+  Vec3 r11, r22;  // the alternatives
+  {
+    const double j1 = r1am.dot(r2am), j2 = r1am.dot(r2bm), j3 = r1bm.dot(r2am), j4 = r1bm.dot(r2bm);
+    if (j1 > j2 && j1 > j3 && j1 > j4) { w.r1 = r1a; w.r2 = r2a; r11 = r1b; r22 = r2b; }
+    else if (j2 > j3 && j2 > j4) { w.r1 = r1a; w.r2 = r2b; r11 = r1b; r22 = r2a; }
+    else if (j3 > j4) { w.r1 = r1b; w.r2 = r2a; r11 = r1a; r22 = r2b; }
+    else { w.r1 = r1b; w.r2 = r2b; r11 = r1a; r22 = r2a; }
+  }
+
+  if (sign != 0) {
+    if (dsign(a1[axis]) == sign || dsign(a2[axis]) == sign) {
+      Vec3 mm;
+      double tt;
+      closest_point_on_line(Vec3::Zero(), a1, p1p2, mm, tt);
+      tt = -tt;  // p1p2 runs from a2 to a1 (tt in metres, as in OpenSim)
+      if (mm.squaredNorm() < radius * radius && tt > 0.0 && tt < 1.0) code = kMandatoryWrap;
+      else if (dsign(a1[axis]) != dsign(a2[axis]) && dsign(mm[axis]) != sign) code = kWrapped;
+      else return kNoWrap;
+    }
+    if (dsign(a1[axis]) != sign || dsign(a2[axis]) != sign) {
+      Vec3 wrapaxis = Vec3::Zero();
+      wrapaxis[axis] = sign;
+      Vec3 sum_musc;
+      normalize_or_zero(-a1 - a2, sum_musc);
+      if (r1am.dot(sum_musc) > r1bm.dot(sum_musc)) { w.r1 = r1a; r11 = r1b; }
+      else { w.r1 = r1b; r11 = r1a; }
+      if (r2am.dot(sum_musc) > r2bm.dot(sum_musc)) { w.r2 = r2a; r22 = r2b; }
+      else { w.r2 = r2b; r22 = r2a; }
+      normalize_or_zero((w.r1 - a1) + (w.r2 - a2), sum_musc);
+      if (sum_musc.dot(wrapaxis) < 0.0) {
+        w.r1 = r11;
+        w.r2 = r22;
+      }
+      sum_musc = (w.r1 - a1) + (w.r2 - a2);
+      const Vec3 sum_r = w.r1 + w.r2;
+      if (sum_r.dot(sum_musc) < 0.0) far_side = true;
+    }
+  }
+
+  Vec3 r1n, r2n;
+  normalize_or_zero(w.r1, r1n);
+  normalize_or_zero(w.r2, r2n);
+  double angle = std::acos(r1n.dot(r2n));
+  if (far_side) angle = -(2 * M_PI - angle);
+  w.length = radius * angle;
+  return code;
+}
+
+// WrapTorus::findClosestPoint's residual (calcCircleResids): d/du of the squared distance from
+// p1 + u n to the circle, written in OpenSim with 2 r where the derivative has r (kept).
+double circle_resid(const Vec3& p1, const Vec3& n, double r, double u, double* df) {
+  const double c2 = 2.0 * p1.dot(n), c3 = p1[0] * n[0] + p1[1] * n[1], c4 = n[0] * n[0] + n[1] * n[1];
+  const double c5 = p1[0] * p1[0] + p1[1] * p1[1];
+  const double rho = std::sqrt(u * u * c4 + 2.0 * c3 * u + c5);
+  const double g = (2.0 * c4 * u + 2.0 * c3) / rho;
+  if (df) *df = 2.0 - 2.0 * r * (2.0 * c4 / rho - 2.0 * (c4 * u + c3) * (c4 * u + c3) / (rho * rho * rho));
+  return c2 + 2.0 * u - 2.0 * r * g;
+}
+
+// The root of circle_resid reached from u = 0 (OpenSim runs MINPACK's lmdif from u = 0 with
+// ftol = xtol = 1e-4; this converges the same local solve to round-off): Newton steps, limited
+// to lmdif's initial 0.2 step bound and halved until |resid| decreases.
+double circle_closest_u(const Vec3& p1, const Vec3& n, double r) {
+  double u = 0, df = 0;
+  double f = circle_resid(p1, n, r, u, &df);
+  for (int it = 0; it < 500 && std::isfinite(f) && std::abs(f) > 1e-14; ++it) {
+    if (!(std::abs(df) > 0) || !std::isfinite(df)) break;
+    double step = -f / df;
+    const double bound = 0.2 * std::max(1.0, std::abs(u));
+    if (std::abs(step) > bound) step = step > 0 ? bound : -bound;
+    bool moved = false;
+    for (int k = 0; k < 60; ++k, step *= 0.5) {
+      double df_new = 0;
+      const double f_new = circle_resid(p1, n, r, u + step, &df_new);
+      if (std::isfinite(f_new) && std::abs(f_new) < std::abs(f)) {
+        u += step;
+        f = f_new;
+        df = df_new;
+        moved = true;
+        break;
+      }
+    }
+    if (!moved) break;
+  }
+  return u;
+}
+
+// WrapTorus::findClosestPoint: the point of the circle of radius `radius` in z = 0 nearest the
+// line p1 p2, from the two one-sided solves; false when a quadrant rules both out.
+bool torus_closest_point(double radius, const Vec3& p1, const Vec3& p2, int sign, int axis, Vec3& closest) {
+  const double mag = (p2 - p1).norm();
+  const Vec3 n12 = (p2 - p1) / mag, n21 = (p1 - p2) / mag;
+  const Vec3 a1 = p1 + circle_closest_u(p1, n12, radius) * n12;
+  const Vec3 a2 = p2 + circle_closest_u(p2, n21, radius) * n21;
+  auto dist = [&](const Vec3& x) {
+    return std::sqrt(x.squaredNorm() + radius * radius - 2.0 * radius * std::hypot(x[0], x[1]));
+  };
+  const double d1 = dist(a1), d2 = dist(a2);
+  int better;
+  if (sign != 0) {
+    const bool in1 = dsign(a1[axis]) == sign, in2 = dsign(a2[axis]) == sign;
+    if (in1 && in2) better = d1 < d2 ? 0 : 1;
+    else if (in1) better = 0;
+    else if (in2) better = 1;
+    else return false;
+  } else {
+    better = d1 < d2 ? 0 : 1;
+  }
+  const Vec3& a = better == 0 ? a1 : a2;
+  const double m = std::hypot(a[0], a[1]);
+  closest = Vec3(a[0] * radius / m, a[1] * radius / m, 0.0);
+  return std::isfinite(closest[0]) && std::isfinite(closest[1]);
+}
+
+// WrapTorus::wrapLine in the torus frame (axis z, tube centre circle of radius outer_radius in
+// z = 0): a cylinder of radius inner_radius, 10000 long, tangent to that circle at the closest
+// point, constrained to its "+x" side (toward the torus axis), wraps the line. OpenSim returns
+// "wrapped" whatever the cylinder found; when the cylinder does not wrap, OpenSim's result holds
+// the previous wrap's tangent points and a zero surface length — here: no wrap.
+int wrap_torus(const WrapObject& wo, const Vec3& a1, const Vec3& a2, bool single_wrap, WrapOut& w) {
+  int axis, sign;
+  quadrant_of(wo.quadrant, axis, sign);
+  Vec3 closest;
+  if (!torus_closest_point(wo.outer_radius, a1, a2, sign, axis, closest)) return kNoWrap;
+  WrapObject cyl;
+  cyl.type = "WrapCylinder";
+  cyl.radius = wo.inner_radius;
+  cyl.length = 10000.0;
+  cyl.quadrant = "+x";
+  closest = -closest;
+  Vec3 cx;
+  normalize_or_zero(closest, cx);
+  const Vec3 cy(0, 0, -1), cz = cx.cross(cy);
+  Mat3 R;  // torus -> cylinder (rows: the cylinder's axes in the torus frame)
+  R.row(0) = cx.transpose();
+  R.row(1) = cy.transpose();
+  R.row(2) = cz.transpose();
+  const Vec3 P = R * closest;
+  const Vec3 p1 = R * a1 + P, p2 = R * a2 + P;
+  WrapOut wc;
+  const int code = wrap_cylinder(cyl, p1, p2, single_wrap, wc);
+  if (code <= 0) return kNoWrap;
+  w.r1 = R.transpose() * (wc.r1 - P);
+  w.r2 = R.transpose() * (wc.r2 - P);
+  w.length = wc.length;
+  return kWrapped;
+}
+
+bool wrap_supported(const WrapObject& wo) {
+  return wo.type == "WrapCylinder" || wo.type == "WrapEllipsoid" || wo.type == "WrapSphere" || wo.type == "WrapTorus";
+}
 
 // One element of the path being wrapped: a path point, or tangent point 1/2 of a PathWrap.
 struct Entry {
@@ -797,8 +997,11 @@ void compute_path(const Model& model, const Workspace& ws, const Eigen::VectorXd
           if (wo1 >= 0 && wo2 >= 0 && wo1 == wo2) continue;
           const Vec3 g1 = entry_G(entries[pt1]), g2 = entry_G(entries[pt2]);
           WrapOut wr;
-          result[i] = wo.type == "WrapEllipsoid" ? wrap_ellipsoid(wo, pw.method, X_WG.apply(g1), X_WG.apply(g2), wr)
-                                                 : wrap_cylinder(wo, X_WG.apply(g1), X_WG.apply(g2), nw == 1, wr);
+          const Vec3 w1 = X_WG.apply(g1), w2 = X_WG.apply(g2);
+          if (wo.type == "WrapEllipsoid") result[i] = wrap_ellipsoid(wo, pw.method, w1, w2, wr);
+          else if (wo.type == "WrapSphere") result[i] = wrap_sphere(wo, w1, w2, wr);
+          else if (wo.type == "WrapTorus") result[i] = wrap_torus(wo, w1, w2, nw == 1, wr);
+          else result[i] = wrap_cylinder(wo, w1, w2, nw == 1, wr);
           if (result[i] == kMandatoryWrap) {
             best = wr;
             best_end = pt2;

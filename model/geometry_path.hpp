@@ -12,9 +12,14 @@
 // tangency adjustment of _make_spiral_path, as OpenSim runs without visualization).
 // WrapEllipsoid follows WrapEllipsoid::wrapLine (normalization by 3/Σradii, the hybrid / axial /
 // midpoint methods with the fan blend, the quadrant flip, calcTangentPoint's damped Gauss-Newton,
-// the 1 mm polyline of CalcDistanceOnEllipsoid and its far-side retry). WrapSphere and WrapTorus
-// are not implemented yet: a path that names one is computed without it and
-// PathState::unsupported_wraps counts them (the caller decides whether that is acceptable).
+// the 1 mm polyline of CalcDistanceOnEllipsoid and its far-side retry). WrapSphere follows
+// WrapSphere::wrapLine (a wrap only when the straight segment enters the sphere; the quadrant
+// picks the side; a far-side wrap reports OpenSim's negative surface length -(2 pi - angle) r).
+// WrapTorus follows WrapTorus::wrapLine (the closest point of the tube's centre circle to the
+// line, from OpenSim's residual, then a 10000-long "+x" cylinder of the inner radius tangent to
+// the circle there; the residual's root is converged to round-off where OpenSim's lmdif stops at
+// 1e-4, and where the cylinder does not wrap, OpenSim's stale previous-wrap result is replaced by
+// no wrap). PathState::unsupported_wraps counts wraps over any other type.
 //
 // Moment arms follow OpenSim's sign convention r = -dL/dq and are computed from path-point
 // Jacobians: dL/dq = sum over straight segments of e_i . (J(p_{i+1}) - J(p_i)), where wrap

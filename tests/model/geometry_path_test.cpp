@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <iostream>
 
 #include "model/geometry_path.hpp"
@@ -111,6 +112,311 @@ TEST(GeometryPath, Gait10dofConditionalAndMovingPoints) {
   const Model model = read_osim((test::reference_dir() / "gait10dof18musc_core_tests/so_spring/subject01_adjusted_spring.osim").string());
   const Worst w = check_model(model, 8, nullptr);
   EXPECT_LT(w.err, 1e-6) << w.where;
+}
+
+
+// ---- WrapSphere and WrapTorus on a model built here: a link on a pin (z) at the ground origin,
+// the wrap object fixed in ground ----------------------------------------------------------
+
+Model pin_model() {
+  return read_osim_string(R"(<?xml version="1.0"?>
+<OpenSimDocument Version="40000"><Model name="m">
+<Ground name="ground"/>
+<gravity>0 -9.80665 0</gravity>
+<BodySet><objects>
+<Body name="link"><mass>1</mass><mass_center>0 -0.5 0</mass_center><inertia>0.1 0.01 0.1 0 0 0</inertia></Body>
+</objects></BodySet>
+<JointSet><objects>
+<PinJoint name="pin">
+<socket_parent_frame>/ground</socket_parent_frame><socket_child_frame>link_offset</socket_child_frame>
+<coordinates><Coordinate name="q"><range>-3.2 3.2</range></Coordinate></coordinates>
+<frames><PhysicalOffsetFrame name="link_offset"><socket_parent>/bodyset/link</socket_parent><translation>0 0 0</translation><orientation>0 0 0</orientation></PhysicalOffsetFrame></frames>
+</PinJoint>
+</objects></JointSet>
+</Model></OpenSimDocument>
+)",
+                          "pin.osim");
+}
+
+// adds a wrap object in ground at `centre`
+int add_wrap(Model& m, const std::string& type, const Vec3& centre, const std::string& quadrant = "all") {
+  WrapObject w;
+  w.name = type;
+  w.type = type;
+  w.body = 0;
+  w.X_BW.p = centre;
+  w.quadrant = quadrant;
+  m.wrap_objects.push_back(w);
+  return static_cast<int>(m.wrap_objects.size()) - 1;
+}
+
+// a path from P (ground) to S (link frame) over wrap object `wrap`
+GeometryPath two_point_path(const Model& m, const Vec3& P, const Vec3& S, int wrap) {
+  GeometryPath path;
+  PathPoint a, b;
+  a.body = 0;
+  a.location = P;
+  b.body = 1;
+  b.location = S;
+  (void)m;
+  path.points = {a, b};
+  PathWrap pw;
+  pw.wrap_object = wrap;
+  path.wraps.push_back(pw);
+  return path;
+}
+
+struct PathEval {
+  PathState state;
+  double length = 0, moment_arm = 0, fd = 0;
+  bool wraps = false;
+};
+
+PathEval eval_path(const Model& m, const GeometryPath& path, double qv) {
+  Workspace ws(m);
+  Eigen::VectorXd q = m.default_q();
+  q[0] = qv;
+  forward_kinematics(m, ws, q);
+  compute_ground_subspaces(m, ws, q);
+  PathEval e;
+  compute_path(m, ws, q, path, e.state);
+  e.length = e.state.length;
+  for (const auto& p : e.state.points) e.wraps = e.wraps || p.wrap >= 0;
+  Eigen::VectorXd r(m.nq());
+  geometry_path_moment_arms(m, ws, q, path, r);
+  e.moment_arm = r[0];
+  const double h = 1e-7;
+  auto len = [&](double v) {
+    Workspace w2(m);
+    Eigen::VectorXd qq = q;
+    qq[0] = v;
+    forward_kinematics(m, w2, qq);
+    return geometry_path_length(m, w2, qq, path);
+  };
+  e.fd = -(len(qv + h) - len(qv - h)) / (2 * h);
+  return e;
+}
+
+double angle_between(const Vec3& a, const Vec3& b) { return std::atan2(a.cross(b).norm(), a.dot(b)); }
+
+// the great-circle length: tangent segments from P and S plus the arc between the tangent points
+double sphere_wrapped_length(const Vec3& P, const Vec3& S, double r, double angle) {
+  return std::sqrt(P.squaredNorm() - r * r) + std::sqrt(S.squaredNorm() - r * r) +
+         r * (angle - std::acos(r / P.norm()) - std::acos(r / S.norm()));
+}
+
+Vec3 rot_z(double q, const Vec3& v) { return Vec3(std::cos(q) * v[0] - std::sin(q) * v[1], std::sin(q) * v[0] + std::cos(q) * v[1], v[2]); }
+
+TEST(WrapSphere, AStraightLineThatMissesTheSphereIsUnchanged) {
+  Model m = pin_model();
+  const int w = add_wrap(m, "WrapSphere", Vec3(0.01, -0.02, 0.005));
+  m.wrap_objects[w].radius = 0.05;
+  const GeometryPath path = two_point_path(m, Vec3(0.12, 0.09, 0.01), Vec3(-0.1, 0.08, -0.01), w);
+  const PathEval e = eval_path(m, path, 0.0);
+  EXPECT_EQ(e.state.unsupported_wraps, 0);
+  EXPECT_FALSE(e.wraps);
+  EXPECT_NEAR(e.length, (Vec3(0.12, 0.09, 0.01) - Vec3(-0.1, 0.08, -0.01)).norm(), 1e-15);
+}
+
+TEST(WrapSphere, AWrappedLineHasTheGreatCircleLength) {
+  Model m = pin_model();
+  const double r = 0.05;
+  const Vec3 c(0.01, -0.02, 0.005);
+  const int w = add_wrap(m, "WrapSphere", c);
+  m.wrap_objects[w].radius = r;
+  const Vec3 P(0.11, 0.015, 0.03), S_B(0.13, -0.01, -0.02);
+  const GeometryPath path = two_point_path(m, P, S_B, w);
+  int wrapped = 0;
+  for (double q = 1.9; q <= 3.2; q += 0.02) {
+    const PathEval e = eval_path(m, path, q);
+    const Vec3 Pc = P - c, Sc = rot_z(q, S_B) - c;
+    const double ang = angle_between(Pc, Sc);
+    // the segment P S enters the sphere exactly when the angle exceeds the two tangent angles
+    const bool expect_wrap = ang > std::acos(r / Pc.norm()) + std::acos(r / Sc.norm()) + 1e-6;
+    const double dist_line = (Pc.cross(Sc - Pc)).norm() / (Sc - Pc).norm();
+    ASSERT_EQ(expect_wrap, dist_line < r) << q;
+    EXPECT_EQ(e.wraps, expect_wrap) << q;
+    if (!expect_wrap) continue;
+    ++wrapped;
+    EXPECT_NEAR(e.length, sphere_wrapped_length(Pc, Sc, r, ang), 1e-12) << q;
+    // the tangent points lie on the sphere, the segments touch it there
+    ASSERT_EQ(e.state.points.size(), 4u);
+    for (int k : {1, 2}) EXPECT_NEAR((e.state.points[k].p_G - c).norm(), r, 1e-12);
+    EXPECT_NEAR((e.state.points[1].p_G - c).dot(e.state.points[1].p_G - P), 0.0, 1e-12);
+    EXPECT_NEAR((e.state.points[2].p_G - c).dot(e.state.points[2].p_G - rot_z(q, S_B)), 0.0, 1e-12);
+    // the moment arm against finite differences of the length
+    EXPECT_NEAR(e.moment_arm, e.fd, 1e-6) << q;
+  }
+  EXPECT_GE(wrapped, 10);
+}
+
+TEST(WrapSphere, TheQuadrantPicksTheSide) {
+  const double r = 0.05;
+  const Vec3 P(0.1, -0.01, 0), S(-0.1, -0.01, 0);
+  // the segment passes below the centre (y < 0): unconstrained, the path goes round the -y side
+  Model m = pin_model();
+  const int w = add_wrap(m, "WrapSphere", Vec3::Zero());
+  m.wrap_objects[w].radius = r;
+  const double ang = angle_between(P, S);
+  const PathEval all = eval_path(m, two_point_path(m, P, S, w), 0.0);
+  ASSERT_TRUE(all.wraps);
+  EXPECT_NEAR(all.length, sphere_wrapped_length(P, S, r, ang), 1e-12);
+  EXPECT_LT(all.state.points[1].p_G.y(), 0.0);
+  // "-y" allows that side: the same path
+  m.wrap_objects[w].quadrant = "-y";
+  EXPECT_NEAR(eval_path(m, two_point_path(m, P, S, w), 0.0).length, all.length, 1e-14);
+  // "+y" forbids it: the path goes round the +y side, the long way
+  m.wrap_objects[w].quadrant = "+y";
+  const PathEval plus = eval_path(m, two_point_path(m, P, S, w), 0.0);
+  ASSERT_TRUE(plus.wraps);
+  EXPECT_GT(plus.state.points[1].p_G.y(), 0.0);
+  EXPECT_GT(plus.state.points[2].p_G.y(), 0.0);
+  EXPECT_NEAR(plus.length, sphere_wrapped_length(P, S, r, 2 * M_PI - ang), 1e-12);
+  // a segment that misses the sphere on the disallowed side does not wrap (OpenSim wraps a
+  // sphere only when the straight segment enters it)
+  const Vec3 P2(0.1, -0.06, 0), S2(-0.1, -0.06, 0);
+  const PathEval miss = eval_path(m, two_point_path(m, P2, S2, w), 0.0);
+  EXPECT_FALSE(miss.wraps);
+  EXPECT_NEAR(miss.length, 0.2, 1e-15);
+  // nor does one from the allowed side to the disallowed side that misses it
+  const PathEval miss2 = eval_path(m, two_point_path(m, Vec3(0.1, 0.07, 0), Vec3(-0.1, -0.07, 0.12), w), 0.0);
+  EXPECT_FALSE(miss2.wraps);
+}
+
+TEST(WrapSphere, MomentArmsMatchFiniteDifferences) {
+  Model m = pin_model();
+  const Vec3 c(0.0, 0.01, -0.01);
+  const int w = add_wrap(m, "WrapSphere", c);
+  m.wrap_objects[w].radius = 0.04;
+  const GeometryPath path = two_point_path(m, Vec3(0.09, 0.03, 0.02), Vec3(0.1, -0.02, -0.03), w);
+  int wrapped = 0;
+  for (double q = -3.1; q <= 3.1; q += 0.05) {
+    const PathEval e = eval_path(m, path, q);
+    wrapped += e.wraps;
+    EXPECT_NEAR(e.moment_arm, e.fd, 1e-6) << q;
+  }
+  EXPECT_GT(wrapped, 20);
+}
+
+TEST(WrapSphere, UpperLimbMomentArmsMatchFiniteDifferences) {
+  const auto file = std::filesystem::path(__FILE__).parent_path().parent_path().parent_path() /
+                    "datasets/models/upper_limb.osim";
+  if (!std::filesystem::exists(file)) GTEST_SKIP() << "missing " << file;
+  const Model model = read_osim(file.string());
+  Workspace ws(model);
+  Eigen::VectorXd r(model.nq());
+  Worst sphere_only, other;
+  int checked = 0, sphere_wrapped = 0, skipped = 0;
+  for (int k = 0; k < 8; ++k) {
+    const Eigen::VectorXd q = state_at(model, (k + 0.5) / 8, k);
+    forward_kinematics(model, ws, q);
+    compute_ground_subspaces(model, ws, q);
+    for (const Force& f : model.forces) {
+      if (f.category != Force::Category::Muscle) continue;
+      PathState st;
+      compute_path(model, ws, q, f.path, st);
+      EXPECT_EQ(st.unsupported_wraps, 0) << f.name;
+      bool on_sphere = false, on_other = false;
+      for (const auto& p : st.points)
+        if (p.wrap >= 0) {
+          const bool sph = model.wrap_objects[f.path.wraps[p.wrap].wrap_object].type == "WrapSphere";
+          on_sphere = on_sphere || sph;
+          on_other = on_other || !sph;
+        }
+      sphere_wrapped += on_sphere;
+      geometry_path_moment_arms(model, ws, q, f.path, r);
+      for (int i = 0; i < model.nq(); ++i) {
+        auto fd = [&](double h) {
+          Eigen::VectorXd qp = q, qm = q;
+          qp[i] += h;
+          qm[i] -= h;
+          Workspace wp(model), wm(model);
+          forward_kinematics(model, wp, qp);
+          forward_kinematics(model, wm, qm);
+          return -(geometry_path_length(model, wp, qp, f.path) - geometry_path_length(model, wm, qm, f.path)) / (2 * h);
+        };
+        const double fd7 = fd(1e-7), fd5 = fd(1e-5);
+        // a wrap transition within 1e-5 of the state: the length has a kink, skip it
+        if (std::abs(fd7 - fd5) > 1e-6) {
+          ++skipped;
+          continue;
+        }
+        ++checked;
+        const double e = std::abs(fd7 - r[i]);
+        Worst& wst = on_other ? other : sphere_only;
+        if (e > wst.err) {
+          wst.err = e;
+          wst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": jacobian " +
+                      std::to_string(r[i]) + " fd " + std::to_string(fd7);
+        }
+      }
+    }
+  }
+  std::cout << "upper_limb moment arms: " << checked << " checked (" << skipped << " near transitions), "
+            << sphere_wrapped << " sphere-wrapped paths; straight/sphere " << sphere_only.err << " m ("
+            << sphere_only.where << "), over cylinders " << other.err << " m (" << other.where << ")\n";
+  EXPECT_GT(sphere_wrapped, 0);
+  EXPECT_LT(sphere_only.err, 1e-5) << sphere_only.where;
+  EXPECT_LT(other.err, 1e-5) << other.where;
+}
+
+// ---- WrapTorus: tube centre circle of radius R in the torus's z = 0 plane, tube radius a ----
+
+TEST(WrapTorus, ALineThroughTheHoleIsUnchanged) {
+  Model m = pin_model();
+  const int w = add_wrap(m, "WrapTorus", Vec3(0.0, 0.0, 0.0));
+  m.wrap_objects[w].outer_radius = 0.1;
+  m.wrap_objects[w].inner_radius = 0.02;
+  for (const Vec3& off : {Vec3(0.01, 0.005, 0), Vec3(-0.03, 0.02, 0), Vec3(0.05, -0.02, 0)}) {
+    const Vec3 P = off + Vec3(0.002, 0.001, 0.1), S = off + Vec3(-0.003, 0.002, -0.12);
+    const PathEval e = eval_path(m, two_point_path(m, P, S, w), 0.0);
+    EXPECT_EQ(e.state.unsupported_wraps, 0);
+    EXPECT_FALSE(e.wraps) << off.transpose();
+    EXPECT_NEAR(e.length, (P - S).norm(), 1e-15);
+  }
+}
+
+TEST(WrapTorus, ALineOverTheTubeIsLengthenedAndContinuous) {
+  Model m = pin_model();
+  const double R = 0.1, a = 0.02, h = 0.1;
+  const int w = add_wrap(m, "WrapTorus", Vec3::Zero());
+  m.wrap_objects[w].outer_radius = R;
+  m.wrap_objects[w].inner_radius = a;
+  // through the tube's centre, in a plane of the torus axis: round the inner side of the tube,
+  // a circle of radius a seen from both ends at distance h
+  {
+    const Vec3 P(R, 0, h), S(R, 0, -h);
+    const PathEval e = eval_path(m, two_point_path(m, P, S, w), 0.0);
+    ASSERT_TRUE(e.wraps);
+    EXPECT_NEAR(e.length, 2 * std::sqrt(h * h - a * a) + a * (M_PI - 2 * std::acos(a / h)), 1e-9);
+    for (int k : {1, 2}) {
+      const Vec3 t = e.state.points[k].p_G;
+      EXPECT_NEAR(std::hypot(std::hypot(t.x(), t.y()) - R, t.z()), a, 1e-9);  // on the tube
+      EXPECT_LT(std::hypot(t.x(), t.y()), R);  // on its inner side
+    }
+  }
+  // the ends sweep radially across the tube, and the path's plane turns about the axis: the
+  // length is never shorter than the straight line, and changes continuously
+  double prev = -1;
+  int wrapped = 0;
+  for (double x = R - 0.015; x <= R + 0.015 + 1e-12; x += 0.0005) {
+    const Vec3 P(x, 0.004, h), S(x * std::cos(0.2), x * std::sin(0.2), -h);
+    const PathEval e = eval_path(m, two_point_path(m, P, S, w), 0.0);
+    wrapped += e.wraps;
+    EXPECT_GE(e.length, (P - S).norm() - 1e-12) << x;
+    EXPECT_LT(e.length, (P - S).norm() + 2 * M_PI * a) << x;
+    if (prev > 0) {
+      EXPECT_NEAR(e.length, prev, 5e-4) << x;
+    }
+    prev = e.length;
+    // the cylinder tangent to the tube's centre circle at the line's closest point is not the
+    // shortest path over the torus, so the Jacobian moment arm (tangent points fixed in the
+    // torus) is not exactly -dL/dq: measured up to 3e-5 m here
+    if (e.wraps) {
+      EXPECT_NEAR(e.moment_arm, e.fd, 1e-4) << x;
+    }
+  }
+  EXPECT_GT(wrapped, 20);
 }
 
 }  // namespace
