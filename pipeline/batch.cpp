@@ -21,7 +21,10 @@
 #include <algorithm>
 
 #include "model/error.hpp"
+#include "model/geometry_path.hpp"
+#include "model/kinematics.hpp"
 #include "model/osim_reader.hpp"
+#include "solvers/inverse_dynamics.hpp"
 #include "pipeline/external_loads.hpp"
 #include "pipeline/run_scale.hpp"
 #include "pipeline/run_so.hpp"
@@ -274,6 +277,7 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
   auto warn = [&](const std::string& w) { o.warnings.push_back(w); };
   try {
     IkStageOutput ik;
+    Table id_forces;  // the ID generalized forces, for the reserve share of SO
     if (m.has_stage("ik")) {
       stage = "ik";
       progress.stage(key, stage);
@@ -315,6 +319,7 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
       in.forces_to_exclude = P.strings("id", "forces_to_exclude");
       const IdStageOutput id = run_id_stage(in, warn);
       write(id.generalized_forces, "id", "id.sto");
+      id_forces = id.generalized_forces;
       o.stages.push_back({"id", "done", 0, since(t0), id.result.message});
       if (loads) {
         const Residuals r = root_residuals(model, id);
@@ -358,6 +363,38 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
                                                   : ""});
         record_quality(o, "so_failed_frame_fraction",
                        summary.frames ? double(summary.failed_frames) / summary.frames : 0.0, 0.0);
+        // reserve share: RMS of each coordinate reserve's generalized force over the RMS of that
+        // coordinate's inverse-dynamics moment; the largest over the reserves (Hicks et al. 2015
+        // recommend reserves well below the net joint moments)
+        if (const std::string fsf = P.path("so", "force_set"); !fsf.empty() && id_forces.rows() > 0) {
+          const Model with = with_force_set(model, fsf, false);
+          const Table& force = o.series.back().table;
+          // coordinates some muscle spans (a moment arm at the default pose): on the others the
+          // reserve is the only actuator and its share says nothing about the muscles
+          std::vector<bool> spanned(with.nq(), false);
+          {
+            Workspace ws(with);
+            const Eigen::VectorXd q0 = with.default_q();
+            forward_kinematics(with, ws, q0, Eigen::VectorXd::Zero(with.nq()));
+            Eigen::VectorXd r(with.nq());
+            for (const Force& f : with.forces) {
+              if (f.category != Force::Category::Muscle) continue;
+              geometry_path_moment_arms(with, ws, q0, f.path, r);
+              for (int k = 0; k < with.nq(); ++k) spanned[k] = spanned[k] || std::abs(r[k]) > 1e-6;
+            }
+          }
+          double worst = std::numeric_limits<double>::quiet_NaN();
+          for (const Force& f : with.forces) {
+            if (f.type != "CoordinateActuator" || f.coordinate < 0 || !spanned[f.coordinate]) continue;
+            const int fc = force.column(f.name);
+            const int ic = id_forces.column(generalized_force_label(with, f.coordinate));
+            if (fc < 0 || ic < 0) continue;
+            const double rms_res = std::sqrt(force.data.col(fc).squaredNorm() / std::max<Eigen::Index>(force.rows(), 1));
+            const double rms_id = std::sqrt(id_forces.data.col(ic).squaredNorm() / std::max<Eigen::Index>(id_forces.rows(), 1));
+            if (rms_id > 1e-9) worst = std::isnan(worst) ? rms_res / rms_id : std::max(worst, rms_res / rms_id);
+          }
+          record_quality(o, "so_reserve_share", worst, P.number("quality", "reserve_share"));
+        }
       }
     }
     o.ok = true;

@@ -462,6 +462,9 @@ TEST(Batch, StaticOptimizationStageInParallelWorkers) {
   ASSERT_EQ(sh(cohort_cmd("run " + m.string() + " --workers 2", dir / "log.txt")), 0) << slurp(dir / "log.txt");
   const fs::path db = dir / "out/results.db";
   EXPECT_EQ(scalar(db, "SELECT COUNT(*) FROM stage_result WHERE stage = 'so' AND status = 'done'"), "4");
+  // the reserves on muscle-spanned coordinates carry a small share of the joint moments
+  // (lumbar_extension, which no muscle spans, is left out of the share)
+  EXPECT_EQ(scalar(db, "SELECT COUNT(*) FROM quality WHERE metric = 'so_reserve_share' AND pass = 1"), "4");
   const fs::path t = dir / "out/S01/walk01";
   const Table act = read_sto((t / "so_activation.sto").string());
   EXPECT_GT(act.cols(), 18);

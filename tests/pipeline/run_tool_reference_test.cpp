@@ -260,7 +260,8 @@ TEST(RunToolErrors, TaskMarkerMissingFromTheDataIsLeftOutWithAWarning) {
   pugi::xml_document doc;
   doc.load_file(setup.c_str());
   auto objs = doc.select_node("//IKTaskSet/objects").node();
-  for (const char* name : {"Not.In.Data", "R.ASIS"}) {
+  // Not.In.Data is in neither; R.Elbow is in the data but not in the model
+  for (const char* name : {"Not.In.Data", "R.Elbow"}) {
     auto t = objs.append_child("IKMarkerTask");
     t.append_attribute("name") = name;
     t.append_child("apply").text().set("true");
@@ -272,6 +273,10 @@ TEST(RunToolErrors, TaskMarkerMissingFromTheDataIsLeftOutWithAWarning) {
   for (const auto& w : rep.warnings) warned = warned || (w.find("Not.In.Data") != std::string::npos &&
                                                           w.find("left out") != std::string::npos);
   EXPECT_TRUE(warned);
+  bool warned_model = false;
+  for (const auto& w : rep.warnings)
+    warned_model = warned_model || (w.find("R.Elbow") != std::string::npos && w.find("not in the model") != std::string::npos);
+  EXPECT_TRUE(warned_model);
   EXPECT_TRUE(fs::exists(out / "subject01_walk1_ik.mot"));
 }
 
