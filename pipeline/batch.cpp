@@ -60,11 +60,30 @@ using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 // the identity of a trial's inputs: every file it reads, the subject's model, its time range
-std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::string& model_path) {
+// digests of files, each file hashed once per run (trials share models and load files)
+class FileHashes {
+ public:
+  std::string get(const std::string& path) {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      if (auto it = cache_.find(path); it != cache_.end()) return it->second;
+    }
+    const std::string h = fs::exists(path) ? sha256_file(path) : std::string("missing");
+    std::lock_guard<std::mutex> lock(m_);
+    cache_[path] = h;
+    return h;
+  }
+
+ private:
+  std::mutex m_;
+  std::map<std::string, std::string> cache_;
+};
+
+std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::string& model_path, FileHashes& hashes) {
   std::string s;
   auto add = [&](const std::string& label, const std::string& path) {
     if (path.empty()) return;
-    s += label + "=" + (fs::exists(path) ? sha256_file(path) : std::string("missing")) + "\n";
+    s += label + "=" + hashes.get(path) + "\n";
   };
   add("model", model_path);
   add("markers", t.markers);
@@ -482,10 +501,25 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
   std::map<std::string, std::string> latest;  // S/T -> status of the latest run under this set
   if (opt.select == BatchOptions::Select::Failed)
     for (const auto& st : store.status(ps)) latest[st.subject + "/" + st.trial] = st.status;
-  for (const auto& t : m.trials) {
+  // the inputs' digests, in parallel (hashing every trial's files is most of the set-up)
+  FileHashes hashes;
+  std::vector<std::string> digests(m.trials.size());
+  {
+    const int nt = static_cast<int>(m.trials.size());
+    const int w = opt.workers > 0 ? opt.workers : omp_get_num_procs();
+#pragma omp parallel for schedule(dynamic, 1) num_threads(w)
+    for (int i = 0; i < nt; ++i) {
+      const TrialSpec& t = m.trials[i];
+      const auto it = models.find(t.subject);
+      if (it == models.end()) continue;
+      digests[i] = inputs_sha256(m, t, it->second.path, hashes);
+    }
+  }
+  for (std::size_t ti = 0; ti < m.trials.size(); ++ti) {
+    const TrialSpec& t = m.trials[ti];
     if (!subject_ids.count(t.subject)) continue;
     ++sum.total;
-    const std::string inputs = inputs_sha256(m, t, models[t.subject].path);
+    const std::string& inputs = digests[ti];
     const long long tid = store.trial(subject_ids[t.subject], t.id, inputs, t.condition);
     bool run = false;
     switch (opt.select) {

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <cstring>
 #include <ctime>
+#include <map>
+#include <mutex>
 
 #include "model/error.hpp"
 
@@ -63,13 +65,40 @@ std::string now_iso() {
 }
 
 // RAII statement
+// prepared statements, kept per connection and reused (the writer runs the same few
+// statements for every trial)
+std::map<std::pair<sqlite3*, std::string>, sqlite3_stmt*>& statement_cache() {
+  static std::map<std::pair<sqlite3*, std::string>, sqlite3_stmt*> cache;
+  return cache;
+}
+std::mutex& statement_cache_mutex() {
+  static std::mutex m;
+  return m;
+}
+
 class Stmt {
  public:
   Stmt(sqlite3* db, const char* sql) : db_(db) {
-    if (sqlite3_prepare_v2(db, sql, -1, &s_, nullptr) != SQLITE_OK)
+    {
+      std::lock_guard<std::mutex> lock(statement_cache_mutex());
+      auto& cache = statement_cache();
+      auto it = cache.find({db, sql});
+      if (it != cache.end()) {
+        s_ = it->second;
+        cache.erase(it);  // checked out: nobody else uses it meanwhile
+      }
+    }
+    if (!s_ && sqlite3_prepare_v2(db, sql, -1, &s_, nullptr) != SQLITE_OK)
       throw std::runtime_error(std::string("SQLite: ") + sqlite3_errmsg(db) + " in: " + sql);
+    sql_ = sql;
   }
-  ~Stmt() { sqlite3_finalize(s_); }
+  ~Stmt() {
+    sqlite3_reset(s_);
+    sqlite3_clear_bindings(s_);
+    std::lock_guard<std::mutex> lock(statement_cache_mutex());
+    auto& cache = statement_cache();
+    if (!cache.emplace(std::make_pair(db_, sql_), s_).second) sqlite3_finalize(s_);
+  }
   Stmt& bind(int i, long long v) { sqlite3_bind_int64(s_, i, v); return *this; }
   Stmt& bind(int i, int v) { sqlite3_bind_int64(s_, i, v); return *this; }
   Stmt& bind(int i, double v) {
@@ -102,7 +131,21 @@ class Stmt {
  private:
   sqlite3* db_;
   sqlite3_stmt* s_ = nullptr;
+  std::string sql_;
 };
+
+void forget_statements(sqlite3* db) {
+  std::lock_guard<std::mutex> lock(statement_cache_mutex());
+  auto& cache = statement_cache();
+  for (auto it = cache.begin(); it != cache.end();) {
+    if (it->first.first == db) {
+      sqlite3_finalize(it->second);
+      it = cache.erase(it);
+    } else {
+      ++it;
+    }
+  }
+}
 
 class Timer {
  public:
@@ -158,6 +201,7 @@ Store::Store(const std::string& path, bool writable) : path_(path), writable_(wr
       exec("PRAGMA query_only=ON");
     }
   } catch (const std::exception& e) {
+    forget_statements(db_);
     sqlite3_close(db_);
     db_ = nullptr;
     throw InputError(path, 0, std::string("cannot use the results database: ") + e.what());
@@ -165,7 +209,10 @@ Store::Store(const std::string& path, bool writable) : path_(path), writable_(wr
 }
 
 Store::~Store() {
-  if (db_) sqlite3_close(db_);
+  if (db_) {
+    forget_statements(db_);
+    sqlite3_close(db_);
+  }
 }
 
 void Store::exec(const std::string& sql) {
