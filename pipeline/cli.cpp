@@ -14,6 +14,8 @@
 #include "model/osim_reader.hpp"
 #include "pipeline/batch.hpp"
 #include "pipeline/manifest.hpp"
+#include "pipeline/merge.hpp"
+#include "pipeline/slurm.hpp"
 #include "pipeline/run_tool.hpp"
 #include "pipeline/stats.hpp"
 #include "pipeline/sto.hpp"
@@ -134,7 +136,8 @@ int run_cli(int argc, char** argv) {
   auto* run_cmd = app.add_subcommand("run", "run every trial of a manifest that is not done yet");
   run_cmd->add_option("MANIFEST", manifest_path, "the experiment manifest (.toml)")->required();
   run_cmd->add_option("--workers", workers, "parallel workers (default: the number of cores)");
-  run_cmd->add_option("--shard", shard_arg, "I/N: run only this deterministic share of the subjects (0 <= I < N)");
+  run_cmd->add_option("--shard", shard_arg,
+                      "I/N: run only this deterministic share of the subjects (0 <= I < N); 'auto' inside a Slurm array task");
   run_cmd->add_option("--db", db_arg, "the results database (default: <output>/results.db)");
   bool rerun_failed = false;
   std::vector<std::string> rerun_trials;
@@ -166,6 +169,20 @@ int run_cli(int argc, char** argv) {
   export_cmd->add_option("TRIAL", trial_key, "SUBJECT/TRIAL")->required();
   export_cmd->add_option("--out", out_dir, "the folder to write into")->required();
 
+  std::vector<std::string> shard_dbs;
+  auto* merge_cmd = app.add_subcommand("merge", "join shard databases (Slurm array tasks) into one");
+  merge_cmd->add_option("DB", target, "the database to merge into (created when absent)")->required();
+  merge_cmd->add_option("SHARD_DB", shard_dbs, "shard databases")->required();
+  SlurmOptions so;
+  auto* slurm_cmd = app.add_subcommand("slurm", "write (and submit) the Slurm job-array script and its merge job");
+  slurm_cmd->add_option("MANIFEST", manifest_path, "the experiment manifest (.toml)")->required();
+  slurm_cmd->add_option("--array", so.array, "number of array tasks (shards)")->required();
+  slurm_cmd->add_option("--partition", so.partition, "Slurm partition");
+  slurm_cmd->add_option("--time", so.time, "time limit per task (default 02:00:00)");
+  slurm_cmd->add_option("--cpus", so.cpus, "CPUs per task (= workers; default 2)");
+  slurm_cmd->add_option("--cohort", so.cohort, "the cohort command on the nodes (default: cohort)");
+  slurm_cmd->add_flag("--submit", so.submit, "submit both jobs with sbatch");
+
   std::string command_line;
   for (int i = 0; i < argc; ++i) command_line += (i ? " " : "") + std::string(argv[i]);
 
@@ -191,7 +208,15 @@ int run_cli(int argc, char** argv) {
       bo.select = rerun_failed ? BatchOptions::Select::Failed : BatchOptions::Select::Named;
       bo.trials = rerun_trials;
     }
-    if (!shard_arg.empty()) {
+    if (shard_arg == "auto") {
+      int i = -1, n = -1;
+      if (!slurm_shard(i, n)) {
+        std::cerr << "cohort run: --shard auto needs SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT (or _MIN/_MAX): "
+                     "it is meant for a Slurm array task\n";
+        return 2;
+      }
+      bo.shard = std::make_pair(i, n);
+    } else if (!shard_arg.empty()) {
       int i = -1, n = -1;
       if (std::sscanf(shard_arg.c_str(), "%d/%d", &i, &n) != 2 || n < 1 || i < 0 || i >= n) {
         std::cerr << "cohort run: --shard must be I/N with 0 <= I < N, not '" << shard_arg << "'\n";
@@ -209,6 +234,29 @@ int run_cli(int argc, char** argv) {
       return s.failed ? 1 : 0;
     } catch (const InputError& e) {
       std::cerr << "cohort " << (*run_cmd ? "run" : "rerun") << ": " << e.what() << "\n";
+      return 2;
+    }
+  }
+  if (*merge_cmd) {
+    try {
+      const MergeSummary s = merge_databases(target, shard_dbs);
+      std::cout << fmt::format("merged {} shards into {}: {} trial results added, {} already there\n", s.shards, target,
+                               s.trial_runs_added, s.trial_runs_skipped);
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort merge: " << e.what() << "\n";
+      return 2;
+    }
+  }
+  if (*slurm_cmd) {
+    try {
+      const SlurmScripts s = write_slurm_scripts(manifest_path, so);
+      std::cout << "wrote " << s.array_script << "\nwrote " << s.merge_script << "\n";
+      if (so.submit) std::cout << "submitted array job " << s.array_job << " and merge job " << s.merge_job << "\n";
+      else std::cout << "submit with: sbatch " << s.array_script << " (then the merge script, after it)\n";
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort slurm: " << e.what() << "\n";
       return 2;
     }
   }

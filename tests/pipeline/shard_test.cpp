@@ -1,0 +1,126 @@
+// Shards and merge (issue 9): the experiment run as 1 shard and as 3 shards merged gives the
+// same rows (apart from timings and hosts); merging twice changes nothing; a shard of another
+// parameter set is refused; the Slurm scripts name every shard.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "tests/test_support.hpp"
+
+namespace cohort {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+int sh(const std::string& cmd) {
+  const int rc = std::system(cmd.c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+std::string cohort(const std::string& args, const fs::path& log) {
+  return std::string(COHORT_BINARY) + " " + args + " > " + log.string() + " 2>&1";
+}
+
+// the rows that must agree: trials, statuses, stage statuses, quality, tables
+std::string rows(const fs::path& db) {
+  sqlite3* h = nullptr;
+  sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr);
+  std::string out;
+  for (const char* sql :
+       {"SELECT s.name || '/' || t.name || ' ' || tr.status || ' ' || COALESCE(tr.stage, '') FROM trial_run tr JOIN trial t ON "
+        "t.id = tr.trial_id JOIN subject s ON s.id = t.subject_id ORDER BY 1",
+        "SELECT s.name || '/' || t.name || ' ' || q.metric || ' ' || quote(q.value) || ' ' || q.pass FROM quality q JOIN trial_run tr "
+        "ON tr.id = q.trial_run_id JOIN trial t ON t.id = tr.trial_id JOIN subject s ON s.id = t.subject_id ORDER BY 1",
+        "SELECT s.name || '/' || t.name || ' ' || se.file || ' ' || hex(se.data) FROM series se JOIN trial_run tr ON tr.id = "
+        "se.trial_run_id JOIN trial t ON t.id = tr.trial_id JOIN subject s ON s.id = t.subject_id ORDER BY 1",
+        "SELECT s.name || '/' || t.name || ' ' || c.key || '=' || c.value FROM trial_condition c JOIN trial t ON t.id = c.trial_id "
+        "JOIN subject s ON s.id = t.subject_id ORDER BY 1"}) {
+    sqlite3_stmt* st = nullptr;
+    sqlite3_prepare_v2(h, sql, -1, &st, nullptr);
+    while (sqlite3_step(st) == SQLITE_ROW) out += std::string(reinterpret_cast<const char*>(sqlite3_column_text(st, 0))) + "\n";
+    sqlite3_finalize(st);
+  }
+  sqlite3_close(h);
+  return out;
+}
+
+fs::path manifest(const fs::path& dir, const std::string& extra = "") {
+  const auto R = test::reference_dir() / "gait10dof18musc_walk";
+  std::ostringstream m;
+  m << "[experiment]\nname = \"shards\"\nmodel = \"" << (R / "subject01.osim").string() << "\"\noutput = \"out\"\n"
+    << "[parameters.ik]\ntask_set = \"" << (R / "IK/walk_Setup_IK.xml").string() << "\"\n" << extra;
+  for (const char* s : {"S01", "S02", "S03", "S04", "S05"}) m << "[[subject]]\nid = \"" << s << "\"\nmass_kg = 70\n";
+  for (const char* s : {"S01", "S02", "S03", "S04", "S05"})
+    for (const char* t : {"a", "b"})
+      m << "[[trial]]\nsubject = \"" << s << "\"\nid = \"" << t << "\"\nmarkers = \"" << (R / "subject01_walk.trc").string()
+        << "\"\nexternal_loads = \"" << (R / "subject01_walk_grf.xml").string() << "\"\ntime = [0.5, 0.8]\n"
+        << "condition = { side = \"" << t << "\" }\n";
+  fs::create_directories(dir);
+  std::ofstream(dir / "manifest.toml") << m.str();
+  return dir / "manifest.toml";
+}
+
+TEST(Shards, ThreeShardsMergedEqualOneRun) {
+  REQUIRE_REFERENCE();
+  const auto one = test::temp_dir("shard1"), three = test::temp_dir("shard3");
+  ASSERT_EQ(sh(cohort("run " + manifest(one).string(), one / "log.txt")), 0) << slurp(one / "log.txt");
+  const fs::path m3 = manifest(three);
+  const fs::path db = three / "out/results.db";
+  std::string shards;
+  int total = 0;
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_EQ(sh(cohort("run " + m3.string() + " --shard " + std::to_string(i) + "/3", three / "log.txt")), 0)
+        << slurp(three / "log.txt");
+    const fs::path s = db.string() + ".shard-" + std::to_string(i) + "-of-3";
+    ASSERT_TRUE(fs::exists(s));
+    shards += " " + s.string();
+    total += std::stoi(rows(s).empty() ? "0" : "1");
+  }
+  EXPECT_GE(total, 2);  // the subjects spread over more than one shard
+  ASSERT_EQ(sh(cohort("merge " + db.string() + shards, three / "merge.txt")), 0) << slurp(three / "merge.txt");
+  const std::string merged = rows(db);
+  EXPECT_EQ(merged, rows(one / "out/results.db"));
+  // merging again changes nothing
+  ASSERT_EQ(sh(cohort("merge " + db.string() + shards, three / "merge2.txt")), 0);
+  EXPECT_EQ(rows(db), merged);
+  EXPECT_NE(slurp(three / "merge2.txt").find("0 trial results added"), std::string::npos) << slurp(three / "merge2.txt");
+  // a shard made under another parameter set is refused
+  const auto other = test::temp_dir("shardother");
+  ASSERT_EQ(sh(cohort("run " + manifest(other, "[parameters.id]\nlowpass_cutoff_hz = 8.0\n").string() + " --shard 0/3",
+                      other / "log.txt")),
+            0);
+  EXPECT_EQ(sh(cohort("merge " + db.string() + " " + (other / "out/results.db.shard-0-of-3").string(), three / "merge3.txt")), 2);
+  EXPECT_NE(slurp(three / "merge3.txt").find("another parameter set or manifest"), std::string::npos) << slurp(three / "merge3.txt");
+  EXPECT_EQ(rows(db), merged);
+}
+
+TEST(Shards, SlurmScriptsAndShardAuto) {
+  REQUIRE_REFERENCE();
+  const auto dir = test::temp_dir("slurm");
+  const fs::path m = manifest(dir);
+  ASSERT_EQ(sh(cohort("slurm " + m.string() + " --array 3 --partition short --cpus 4", dir / "log.txt")), 0) << slurp(dir / "log.txt");
+  const std::string array = slurp(dir / "out/slurm/cohort-array.sh"), merge = slurp(dir / "out/slurm/cohort-merge.sh");
+  EXPECT_NE(array.find("#SBATCH --array=0-2"), std::string::npos) << array;
+  EXPECT_NE(array.find("#SBATCH --partition=short"), std::string::npos);
+  EXPECT_NE(array.find("--shard \"${SLURM_ARRAY_TASK_ID}/3\""), std::string::npos);
+  for (int i = 0; i < 3; ++i) EXPECT_NE(merge.find(".shard-" + std::to_string(i) + "-of-3"), std::string::npos) << merge;
+  // --shard auto reads the array task's variables, and refuses outside an array task
+  ASSERT_EQ(sh("SLURM_ARRAY_TASK_ID=4 SLURM_ARRAY_TASK_MIN=3 SLURM_ARRAY_TASK_MAX=5 " + cohort("run " + m.string() + " --shard auto", dir / "a.txt")), 0)
+      << slurp(dir / "a.txt");
+  EXPECT_TRUE(fs::exists(dir / "out/results.db.shard-1-of-3"));
+  EXPECT_EQ(sh("env -u SLURM_ARRAY_TASK_ID " + cohort("run " + m.string() + " --shard auto", dir / "b.txt")), 2);
+}
+
+}  // namespace
+}  // namespace cohort
