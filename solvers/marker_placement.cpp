@@ -1,5 +1,6 @@
 #include "solvers/marker_placement.hpp"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -210,6 +211,474 @@ bool line_search(PoseObjective& obj, Eigen::VectorXd& x, double& f, Eigen::Vecto
   }
 }
 
+// ---- Simbody's bounded variant (SimTKmath/Optimizers/src/lbfgsb.cpp: L-BFGS-B 2.1 by Byrd, Lu,
+// Nocedal and Zhu, with Simbody's scaled projected-gradient test), which Simbody's Optimizer
+// (BestAvailable) runs as soon as the Assembler has restricted any free q (OpenSim restricts every
+// clamped coordinate to its range). The compact limited-memory matrix B = θI - W M Wᵀ is formed
+// densely here (the same BFGS matrix: the stored pairs applied in order to θI); n is small.
+
+// MINPACK-2's dcstep (safeguarded cubic/quadratic step of Moré & Thuente), as in lbfgsb.cpp
+void dcstep(double& stx, double& fx, double& dx, double& sty, double& fy, double& dy, double& stp, double fp,
+            double dp, bool& brackt, double stpmin, double stpmax) {
+  const double sgnd = dp * (dx / std::abs(dx));
+  double stpf;
+  if (fp > fx) {
+    const double theta = (fx - fp) * 3 / (stp - stx) + dx + dp;
+    const double s = std::max({std::abs(theta), std::abs(dx), std::abs(dp)});
+    double gamma = s * std::sqrt((theta / s) * (theta / s) - dx / s * (dp / s));
+    if (stp < stx) gamma = -gamma;
+    const double p = gamma - dx + theta, q = gamma - dx + gamma + dp, r = p / q;
+    const double stpc = stx + r * (stp - stx);
+    const double stpq = stx + dx / ((fx - fp) / (stp - stx) + dx) / 2 * (stp - stx);
+    stpf = std::abs(stpc - stx) < std::abs(stpq - stx) ? stpc : stpc + (stpq - stpc) / 2;
+    brackt = true;
+  } else if (sgnd < 0) {
+    const double theta = (fx - fp) * 3 / (stp - stx) + dx + dp;
+    const double s = std::max({std::abs(theta), std::abs(dx), std::abs(dp)});
+    double gamma = s * std::sqrt((theta / s) * (theta / s) - dx / s * (dp / s));
+    if (stp > stx) gamma = -gamma;
+    const double p = gamma - dp + theta, q = gamma - dp + gamma + dx, r = p / q;
+    const double stpc = stp + r * (stx - stp);
+    const double stpq = stp + dp / (dp - dx) * (stx - stp);
+    stpf = std::abs(stpc - stp) > std::abs(stpq - stp) ? stpc : stpq;
+    brackt = true;
+  } else if (std::abs(dp) < std::abs(dx)) {
+    const double theta = (fx - fp) * 3 / (stp - stx) + dx + dp;
+    const double s = std::max({std::abs(theta), std::abs(dx), std::abs(dp)});
+    double gamma = s * std::sqrt(std::max(0.0, (theta / s) * (theta / s) - dx / s * (dp / s)));
+    if (stp > stx) gamma = -gamma;
+    const double p = gamma - dp + theta, q = gamma + (dx - dp) + gamma, r = p / q;
+    double stpc;
+    if (r < 0 && gamma != 0) stpc = stp + r * (stx - stp);
+    else if (stp > stx) stpc = stpmax;
+    else stpc = stpmin;
+    const double stpq = stp + dp / (dp - dx) * (stx - stp);
+    if (brackt) {
+      stpf = std::abs(stpc - stp) < std::abs(stpq - stp) ? stpc : stpq;
+      const double lim = stp + (sty - stp) * 0.66;
+      stpf = stp > stx ? std::min(lim, stpf) : std::max(lim, stpf);
+    } else {
+      stpf = std::abs(stpc - stp) > std::abs(stpq - stp) ? stpc : stpq;
+      stpf = std::max(stpmin, std::min(stpmax, stpf));
+    }
+  } else {
+    if (brackt) {
+      const double theta = (fp - fy) * 3 / (sty - stp) + dy + dp;
+      const double s = std::max({std::abs(theta), std::abs(dy), std::abs(dp)});
+      double gamma = s * std::sqrt((theta / s) * (theta / s) - dy / s * (dp / s));
+      if (stp > sty) gamma = -gamma;
+      const double p = gamma - dp + theta, q = gamma - dp + gamma + dy, r = p / q;
+      stpf = stp + r * (sty - stp);
+    } else {
+      stpf = stp > stx ? stpmax : stpmin;
+    }
+  }
+  if (fp > fx) {
+    sty = stp;
+    fy = fp;
+    dy = dp;
+  } else {
+    if (sgnd < 0) {
+      sty = stx;
+      fy = fx;
+      dy = dx;
+    }
+    stx = stp;
+    fx = fp;
+    dx = dp;
+  }
+  stp = stpf;
+}
+
+// MINPACK-2's dcsrch as a state machine: start() then, after each evaluation at stp, next();
+// next() returns true while another evaluation is wanted
+class Dcsrch {
+ public:
+  Dcsrch(double ftol, double gtol, double xtol) : ftol_(ftol), gtol_(gtol), xtol_(xtol) {}
+  // false on an input error (lbfgsb.cpp then goes on with a stale state; it cannot arise here)
+  bool start(double f, double g, double stp, double stpmin, double stpmax) {
+    stpmin_ = stpmin;
+    stpmax_ = stpmax;
+    if (stp < stpmin || stp > stpmax || g >= 0) return false;
+    brackt_ = false;
+    stage_ = 1;
+    finit_ = f;
+    ginit_ = g;
+    gtest_ = ftol_ * ginit_;
+    width_ = stpmax - stpmin;
+    width1_ = 2 * width_;
+    stx_ = 0;
+    fx_ = finit_;
+    gx_ = ginit_;
+    sty_ = 0;
+    fy_ = finit_;
+    gy_ = ginit_;
+    stmin_ = 0;
+    stmax_ = stp + stp * 4;
+    return true;
+  }
+  bool next(double f, double g, double& stp) {
+    const double ftest = finit_ + stp * gtest_;
+    if (stage_ == 1 && f <= ftest && g >= 0) stage_ = 2;
+    bool stop = false;
+    if (brackt_ && (stp <= stmin_ || stp >= stmax_)) stop = true;
+    if (brackt_ && stmax_ - stmin_ <= xtol_ * stmax_) stop = true;
+    if (stp == stpmax_ && f <= ftest && g <= gtest_) stop = true;
+    if (stp == stpmin_ && (f > ftest || g >= gtest_)) stop = true;
+    if (f <= ftest && std::abs(g) <= gtol_ * (-ginit_)) stop = true;
+    if (stop) return false;
+    if (stage_ == 1 && f <= fx_ && f > ftest) {
+      const double fm = f - stp * gtest_;
+      double fxm = fx_ - stx_ * gtest_, fym = fy_ - sty_ * gtest_;
+      const double gm = g - gtest_;
+      double gxm = gx_ - gtest_, gym = gy_ - gtest_;
+      dcstep(stx_, fxm, gxm, sty_, fym, gym, stp, fm, gm, brackt_, stmin_, stmax_);
+      fx_ = fxm + stx_ * gtest_;
+      fy_ = fym + sty_ * gtest_;
+      gx_ = gxm + gtest_;
+      gy_ = gym + gtest_;
+    } else {
+      dcstep(stx_, fx_, gx_, sty_, fy_, gy_, stp, f, g, brackt_, stmin_, stmax_);
+    }
+    if (brackt_) {
+      if (std::abs(sty_ - stx_) >= width1_ * .66) stp = stx_ + (sty_ - stx_) / 2;
+      width1_ = width_;
+      width_ = std::abs(sty_ - stx_);
+    }
+    if (brackt_) {
+      stmin_ = std::min(stx_, sty_);
+      stmax_ = std::max(stx_, sty_);
+    } else {
+      stmin_ = stp + (stp - stx_) * 1.1;
+      stmax_ = stp + (stp - stx_) * 4;
+    }
+    stp = std::max(stp, stpmin_);
+    stp = std::min(stp, stpmax_);
+    if ((brackt_ && (stp <= stmin_ || stp >= stmax_)) || (brackt_ && stmax_ - stmin_ <= xtol_ * stmax_)) stp = stx_;
+    return true;
+  }
+
+ private:
+  double ftol_, gtol_, xtol_, stpmin_ = 0, stpmax_ = 0;
+  bool brackt_ = false;
+  int stage_ = 1;
+  double finit_ = 0, ginit_ = 0, gtest_ = 0, width_ = 0, width1_ = 0;
+  double stx_ = 0, fx_ = 0, gx_ = 0, sty_ = 0, fy_ = 0, gy_ = 0, stmin_ = 0, stmax_ = 0;
+};
+
+// nbd: 0 unbounded, 1 lower only, 2 both, 3 upper only (lbfgsb.cpp's codes)
+struct Bounds {
+  Eigen::VectorXd l, u;
+  std::vector<int> nbd;
+};
+
+// Simbody's projgr: infinity norm of the projected gradient, each entry scaled by
+// max(1,|x_i|) / max(0.1,|f|)
+double projected_gradient_norm(const Bounds& b, const Eigen::VectorXd& x, double f, const Eigen::VectorXd& g) {
+  const double fscale = 1 / std::max(0.1, std::abs(f));
+  double norm = 0;
+  for (Eigen::Index i = 0; i < x.size(); ++i) {
+    double gi = g[i];
+    const int nbd = b.nbd[i];
+    if (nbd != 0) {
+      if (gi < 0) {
+        if (nbd >= 2) gi = std::max(x[i] - b.u[i], gi);
+      } else {
+        if (nbd <= 2) gi = std::min(x[i] - b.l[i], gi);
+      }
+    }
+    norm = std::max(norm, std::abs(gi) * fscale * std::max(1.0, std::abs(x[i])));
+  }
+  return norm;
+}
+
+// the limited-memory BFGS matrix: the stored pairs (oldest first) applied to θI
+Eigen::MatrixXd bfgs_matrix(Eigen::Index n, double theta, const std::vector<Eigen::VectorXd>& S,
+                            const std::vector<Eigen::VectorXd>& Y) {
+  Eigen::MatrixXd B = theta * Eigen::MatrixXd::Identity(n, n);
+  for (std::size_t k = 0; k < S.size(); ++k) {
+    const Eigen::VectorXd Bs = B * S[k];
+    B += Y[k] * Y[k].transpose() / Y[k].dot(S[k]) - Bs * Bs.transpose() / S[k].dot(Bs);
+  }
+  return B;
+}
+
+// lbfgsb.cpp's cauchy: the generalized Cauchy point along the projected steepest-descent path
+// (iwhere: -1 unbounded, 0 free, 1 at lower, 2 at upper, 3 fixed l = u, -3 zero gradient)
+Eigen::VectorXd cauchy_point(const Bounds& b, const Eigen::VectorXd& x, const Eigen::VectorXd& g,
+                             const Eigen::MatrixXd& B, double sbgnrm, std::vector<int>& iwhere) {
+  const Eigen::Index n = x.size();
+  const double epsmch = std::numeric_limits<double>::epsilon();
+  Eigen::VectorXd xcp = x;
+  if (sbgnrm <= 0) return xcp;
+  bool bnded = true;
+  int nfree_nobreak = 0;
+  std::vector<std::pair<double, int>> breaks;
+  Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
+  double f1 = 0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double neggi = -g[i];
+    const int nbd = b.nbd[i];
+    double tl = 0, tu = 0;
+    if (iwhere[i] != 3 && iwhere[i] != -1) {
+      if (nbd <= 2) tl = x[i] - b.l[i];
+      if (nbd >= 2) tu = b.u[i] - x[i];
+      const bool xlower = nbd <= 2 && tl <= 0, xupper = nbd >= 2 && tu <= 0;
+      iwhere[i] = 0;
+      if (xlower) {
+        if (neggi <= 0) iwhere[i] = 1;
+      } else if (xupper) {
+        if (neggi >= 0) iwhere[i] = 2;
+      } else if (std::abs(neggi) <= 0) {
+        iwhere[i] = -3;
+      }
+    }
+    if (iwhere[i] != 0 && iwhere[i] != -1) continue;
+    d[i] = neggi;
+    f1 -= neggi * neggi;
+    if (nbd <= 2 && nbd != 0 && neggi < 0) {
+      breaks.emplace_back(tl / (-neggi), static_cast<int>(i));
+    } else if (nbd >= 2 && neggi > 0) {
+      breaks.emplace_back(tu / neggi, static_cast<int>(i));
+    } else {
+      ++nfree_nobreak;
+      if (std::abs(neggi) > 0) bnded = false;
+    }
+  }
+  if (breaks.empty() && nfree_nobreak == 0) return xcp;
+  double f2 = d.dot(B * d);
+  const double f2_org = f2;
+  double dtm = -f1 / f2, tsum = 0;
+  if (!breaks.empty()) {
+    std::stable_sort(breaks.begin(), breaks.end(),
+                     [](const auto& a, const auto& c) { return a.first < c.first; });
+    const int nbreak = static_cast<int>(breaks.size());
+    double tj = 0;
+    for (int k = 0; k < nbreak; ++k) {
+      const double tj0 = tj;
+      tj = breaks[k].first;
+      const int ibp = breaks[k].second;
+      const double dt = tj - tj0;
+      if (dtm < dt) break;
+      tsum += dt;
+      const int nleft = nbreak - k - 1;
+      const double dibp = d[ibp];
+      d[ibp] = 0;
+      if (dibp > 0) {
+        xcp[ibp] = b.u[ibp];
+        iwhere[ibp] = 2;
+      } else {
+        xcp[ibp] = b.l[ibp];
+        iwhere[ibp] = 1;
+      }
+      if (nleft == 0 && nbreak == n) return xcp;  // every variable at a bound
+      // the slope and curvature of the model along the new direction, from the breakpoint
+      Eigen::VectorXd z = tsum * d;
+      for (int j = 0; j <= k; ++j) z[breaks[j].second] = xcp[breaks[j].second] - x[breaks[j].second];
+      const Eigen::VectorXd Bd = B * d;
+      f1 = g.dot(d) + z.dot(Bd);
+      f2 = std::max(epsmch * f2_org, d.dot(Bd));
+      if (nleft > 0) {
+        dtm = -f1 / f2;
+      } else if (bnded) {
+        dtm = 0;
+      } else {
+        dtm = -f1 / f2;
+      }
+    }
+  }
+  if (dtm <= 0) dtm = 0;
+  tsum += dtm;
+  xcp += tsum * d;
+  return xcp;
+}
+
+// L-BFGS-B from x as Simbody runs it: history m, pgtol = the Assembler's accuracy, factr 1e7;
+// Simbody's wrapper sets no iteration limit
+Eigen::VectorXd lbfgsb(PoseObjective& obj, Eigen::VectorXd x, const Bounds& b, int m, double pgtol, double factr,
+                       int& iterations, bool& ok) {
+  const Eigen::Index n = x.size();
+  const double epsmch = std::numeric_limits<double>::epsilon(), tol = factr * epsmch;
+  // active: project x onto the bounds
+  std::vector<int> iwhere(n);
+  bool cnstnd = false, boxed = true;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const int nbd = b.nbd[i];
+    if (nbd > 0) {
+      if (nbd <= 2 && x[i] <= b.l[i]) x[i] = b.l[i];
+      else if (nbd >= 2 && x[i] >= b.u[i]) x[i] = b.u[i];
+    }
+    if (nbd != 2) boxed = false;
+    if (nbd == 0) {
+      iwhere[i] = -1;
+    } else {
+      cnstnd = true;
+      iwhere[i] = nbd == 2 && b.u[i] - b.l[i] <= 0 ? 3 : 0;
+    }
+  }
+  Eigen::VectorXd g;
+  double f = obj.eval(x, g);
+  double sbgnrm = projected_gradient_norm(b, x, f, g);
+  iterations = 0;
+  ok = true;
+  if (sbgnrm <= pgtol) return x;
+  std::vector<Eigen::VectorXd> S, Y;
+  double theta = 1;
+  auto reset = [&] {
+    S.clear();
+    Y.clear();
+    theta = 1;
+  };
+  Dcsrch search(1e-3, 0.9, 0.1);
+  for (int guard = 0; guard < 100000; ++guard) {
+    const int col = static_cast<int>(S.size());
+    const Eigen::MatrixXd B = bfgs_matrix(n, theta, S, Y);
+    Eigen::VectorXd z;
+    std::vector<int> free;
+    if (!cnstnd && col > 0) {
+      z = x;
+      for (Eigen::Index i = 0; i < n; ++i) free.push_back(static_cast<int>(i));
+    } else {
+      z = cauchy_point(b, x, g, B, sbgnrm, iwhere);
+      for (Eigen::Index i = 0; i < n; ++i)
+        if (iwhere[i] <= 0) free.push_back(static_cast<int>(i));
+    }
+    if (!free.empty() && col > 0) {
+      // subsm: the quadratic model minimized over the free variables from the Cauchy point, then
+      // the step cut back to the box
+      const int nsub = static_cast<int>(free.size());
+      const Eigen::VectorXd r = g + B * (z - x);
+      Eigen::MatrixXd Bff(nsub, nsub);
+      Eigen::VectorXd rf(nsub);
+      for (int i = 0; i < nsub; ++i) {
+        rf[i] = r[free[i]];
+        for (int j = 0; j < nsub; ++j) Bff(i, j) = B(free[i], free[j]);
+      }
+      const Eigen::LLT<Eigen::MatrixXd> llt(Bff);
+      if (llt.info() != Eigen::Success) {
+        reset();
+        continue;
+      }
+      Eigen::VectorXd du = llt.solve(-rf);
+      double alpha = 1, temp1 = alpha;
+      int ibd = -1;
+      for (int i = 0; i < nsub; ++i) {
+        const int k = free[i], nbd = b.nbd[k];
+        const double dk = du[i];
+        if (nbd == 0) continue;
+        if (dk < 0 && nbd <= 2) {
+          const double temp2 = b.l[k] - z[k];
+          if (temp2 >= 0) temp1 = 0;
+          else if (dk * alpha < temp2) temp1 = temp2 / dk;
+        } else if (dk > 0 && nbd >= 2) {
+          const double temp2 = b.u[k] - z[k];
+          if (temp2 <= 0) temp1 = 0;
+          else if (dk * alpha > temp2) temp1 = temp2 / dk;
+        }
+        if (temp1 < alpha) {
+          alpha = temp1;
+          ibd = i;
+        }
+      }
+      if (alpha < 1) {
+        const double dk = du[ibd];
+        const int k = free[ibd];
+        if (dk > 0) {
+          z[k] = b.u[k];
+          du[ibd] = 0;
+        } else if (dk < 0) {
+          z[k] = b.l[k];
+          du[ibd] = 0;
+        }
+      }
+      for (int i = 0; i < nsub; ++i) z[free[i]] += alpha * du[i];
+    }
+    // lnsrlb: the line search along d = z - x
+    Eigen::VectorXd d = z - x;
+    const double dnorm = d.norm();
+    double stpmx = 1e10;
+    if (cnstnd) {
+      if (iterations == 0) {
+        stpmx = 1;
+      } else {
+        for (Eigen::Index i = 0; i < n; ++i) {
+          const double a1 = d[i];
+          const int nbd = b.nbd[i];
+          if (nbd == 0) continue;
+          if (a1 < 0 && nbd <= 2) {
+            const double a2 = b.l[i] - x[i];
+            if (a2 >= 0) stpmx = 0;
+            else if (a1 * stpmx < a2) stpmx = a2 / a1;
+          } else if (a1 > 0 && nbd >= 2) {
+            const double a2 = b.u[i] - x[i];
+            if (a2 <= 0) stpmx = 0;
+            else if (a1 * stpmx > a2) stpmx = a2 / a1;
+          }
+        }
+      }
+    }
+    double stp = iterations == 0 && !boxed ? std::min(1 / dnorm, stpmx) : 1.0;
+    const Eigen::VectorXd t = x, r_old = g;
+    const double fold = f;
+    double gd = g.dot(d);
+    const double gdold = gd;
+    bool failed = gd >= 0;  // not a descent direction
+    int ifun = 0;
+    if (!failed && !search.start(f, gd, stp, 0, stpmx)) failed = true;
+    if (!failed) {
+      while (true) {
+        ++ifun;
+        if (ifun - 1 >= 20) {
+          failed = true;
+          break;
+        }
+        x = stp == 1 ? z : Eigen::VectorXd(stp * d + t);
+        f = obj.eval(x, g);
+        gd = g.dot(d);
+        if (!search.next(f, gd, stp)) break;
+      }
+    }
+    if (failed) {
+      // lbfgsb.cpp restores x and g but keeps f from the last trial point
+      x = t;
+      g = r_old;
+      if (S.empty()) {
+        ok = false;
+        ++iterations;
+        return x;
+      }
+      reset();
+      continue;
+    }
+    ++iterations;
+    sbgnrm = projected_gradient_norm(b, x, f, g);
+    if (sbgnrm <= pgtol) return x;
+    if (fold - f <= tol * std::max({std::abs(fold), std::abs(f), 1.0})) return x;
+    // the BFGS pair
+    const Eigen::VectorXd y = g - r_old;
+    const double rr = y.dot(y);
+    double dr, ddum;
+    if (stp == 1) {
+      dr = gd - gdold;
+      ddum = -gdold;
+    } else {
+      dr = (gd - gdold) * stp;
+      d *= stp;
+      ddum = -gdold * stp;
+    }
+    if (dr <= epsmch * ddum) continue;  // skipped update
+    S.push_back(d);
+    Y.push_back(y);
+    if (static_cast<int>(S.size()) > m) {
+      S.erase(S.begin());
+      Y.erase(Y.begin());
+    }
+    theta = rr / dr;
+  }
+  ok = false;
+  return x;
+}
+
 bool converged_by_gradient(const Eigen::VectorXd& x, const Eigen::VectorXd& g, double f, double eps) {
   const double fscale = 1 / std::max(0.1, std::abs(f));
   for (Eigen::Index i = 0; i < x.size(); ++i)
@@ -228,10 +697,28 @@ Eigen::VectorXd assemble_like_simbody(const Model& model, const std::vector<IKMa
   const int n = static_cast<int>(free.size()), m = 50;
   Eigen::VectorXd x(n), g;
   for (int i = 0; i < n; ++i) x[i] = q0[free[i]];
-  double f = obj.eval(x, g);
   iterations = 0;
   ok = true;
-  if (n == 0 || converged_by_gradient(x, g, f, eps)) return obj.q();
+  if (n == 0) return obj.q();
+  // a clamped free coordinate is restricted to its range: Simbody then runs L-BFGS-B
+  Bounds bounds{Eigen::VectorXd::Constant(n, -std::numeric_limits<double>::infinity()),
+                Eigen::VectorXd::Constant(n, std::numeric_limits<double>::infinity()), std::vector<int>(n, 0)};
+  bool bounded = false;
+  for (int i = 0; i < n; ++i) {
+    const Coordinate& c = model.coordinates[free[i]];
+    if (!c.clamped) continue;
+    bounded = true;
+    bounds.l[i] = c.range_min;
+    bounds.u[i] = c.range_max;
+    bounds.nbd[i] = 2;
+  }
+  if (bounded) {
+    x = lbfgsb(obj, x, bounds, m, eps, 1e7, iterations, ok);
+    obj.eval(x, g);
+    return obj.q();
+  }
+  double f = obj.eval(x, g);
+  if (converged_by_gradient(x, g, f, eps)) return obj.q();
   std::vector<Eigen::VectorXd> S, Y;
   std::vector<double> rho;
   Eigen::VectorXd d = -g;

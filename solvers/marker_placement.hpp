@@ -22,7 +22,10 @@ struct MarkerPlacementOptions {
     /// As OpenSim's MarkerPlacer does it: Simbody's Assembler, i.e. limited-memory BFGS (history
     /// 50, Moré-Thuente line search) from `q_start`, stopped when every |∂f/∂q_i|·max(1,|q_i|) /
     /// max(0.1, f) <= `assembler_accuracy`. It stops before the optimum in weakly weighted
-    /// directions, as OpenSim does. Models with constraints fall back to `converged`.
+    /// directions, as OpenSim does. When any free coordinate is clamped, Simbody's bounded
+    /// L-BFGS-B instead (history 50, bounds = the clamped ranges, factr 1e7, the same scaled
+    /// projected-gradient test at `assembler_accuracy`). Models with constraints fall back to
+    /// `converged`.
     opensim_assembler,
   };
   /// Default: opensim_assembler (reproduces OpenSim's placed markers).

@@ -12,9 +12,8 @@
 // Marker placement reproduces OpenSim's: the static pose is solved as Simbody's Assembler does
 // (limited-memory BFGS stopped at accuracy 1e-4), which stops before the optimum in weakly
 // weighted directions; a separate test shows our pose costs no more than OpenSim's.
-// Known gap: when coordinates are clamped (gait2354_core_tests: all 23), Simbody switches to its
-// bounded L-BFGS-B, which we do not reproduce: placed markers there differ by up to 0.9 mm
-// (kCoreTestPlacedMarkerGap), not 0.1 mm.
+// When coordinates are clamped (gait2354_core_tests: all 23), Simbody switches to its bounded
+// L-BFGS-B, which marker placement reproduces too: placed markers there match to 0.0005 mm.
 #include <gtest/gtest.h>
 
 #include <pugixml.hpp>
@@ -41,7 +40,7 @@ namespace fs = std::filesystem;
 
 // measured differences to OpenSim's placed markers and static pose (see the header)
 constexpr double kPlacedMarkerGap = 1e-4;  // m (issue target 1e-4)
-constexpr double kCoreTestPlacedMarkerGap = 1e-3;  // m, measured 0.88 mm (see the header)
+constexpr double kCoreTestPlacedMarkerGap = 1e-4;  // m (issue target 1e-4), measured 0.0005 mm
 constexpr double kPoseGapDeg = 0.2;        // deg (issue target 0.2)
 
 struct RefScale {
