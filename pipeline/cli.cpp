@@ -125,7 +125,7 @@ int run_cli(int argc, char** argv) {
   std::string setup_path;
   RunToolOptions rt;
   auto* run_tool_cmd = app.add_subcommand(
-      "run-tool", "run one OpenSim setup file (InverseKinematicsTool, InverseDynamicsTool), like opensim-cmd run-tool");
+      "run-tool", "run one OpenSim setup file (ScaleTool, InverseKinematicsTool, InverseDynamicsTool, AnalyzeTool with StaticOptimization), like opensim-cmd run-tool");
   run_tool_cmd->add_option("SETUP", setup_path, "the setup file (.xml)")->required();
   run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
   run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
