@@ -7,9 +7,6 @@
 
 #include <fmt/format.h>
 
-#include <Eigen/Dense>
-#include <Eigen/SparseCore>
-#include <Eigen/SparseLU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -98,17 +95,6 @@ std::size_t simm_interval(const std::vector<double>& x, double t) {
       return k;
   }
   return n - 2;  // t is NaN: any interval gives NaN
-}
-
-// Value and two derivatives of sum_k a[k] dt^k (Horner).
-FunctionValue eval_power(const double* a, int count, double dt) {
-  double f = 0, df = 0, ddf = 0;
-  for (int k = count - 1; k >= 0; --k) {
-    ddf = ddf * dt + 2 * df;
-    df = df * dt + f;
-    f = f * dt + a[k];
-  }
-  return {f, df, ddf};
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -407,10 +393,24 @@ class Multiplier final : public Function {
 // 2m-1 on each interval, has continuous derivatives up to order 2m-2, and is a polynomial of
 // degree m-1 beyond each end (equivalently s^(k)(x_0) = s^(k)(x_{n-1}) = 0 for k = m..2m-2).
 
+constexpr int kMaxHalfOrder = 8;
+
 double factorial(int k) {
   double f = 1;
   for (int i = 2; i <= k; ++i) f *= i;
   return f;
+}
+
+// Value and two derivatives of sum_k a[k] dt^k (Horner), C known at compile time.
+template <int C>
+FunctionValue horner(const double* a, double dt) {
+  double f = 0, df = 0, ddf = 0;
+  for (int k = C - 1; k >= 0; --k) {
+    ddf = ddf * dt + 2 * df;
+    df = df * dt + f;
+    f = f * dt + a[k];
+  }
+  return {f, df, ddf};
 }
 
 struct NaturalSpline {
@@ -419,128 +419,59 @@ struct NaturalSpline {
   std::vector<double> piece;  // (n-1) x 2m power coefficients in (t - x_i), lowest power first
   std::vector<double> left;   // m coefficients in (t - x_0), used for t < x_0
   std::vector<double> right;  // m coefficients in (t - x_{n-1}), used for t >= x_{n-1}
+  // (n-1) / (x_{n-1} - x_0) when the knots are evenly spaced to within a quarter interval (the
+  // interval of t is then guessed from it and checked), else 0 (bisection only)
+  double inv_spacing = 0;
 
-  FunctionValue eval(double t) const {
+  // The interval [x_i, x_{i+1}) holding t, for x_0 <= t < x_{n-1} (NaN gives some interval).
+  std::size_t interval(double t) const {
     const std::size_t n = x.size();
-    if (t < x[0]) return eval_power(left.data(), m, t - x[0]);
-    if (t >= x[n - 1]) return eval_power(right.data(), m, t - x[n - 1]);
-    // the interval [x_i, x_{i+1}) holding t (NaN falls through to the first one)
-    std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), t) - x.begin());
-    i = i == 0 ? 0 : std::min(i - 1, n - 2);
-    return eval_power(&piece[i * 2 * m], 2 * m, t - x[i]);
-  }
-};
-
-// One interval of length h as a map from the derivatives 0..m-1 at its ends to the derivatives
-// m..2m-1 at its ends. In scaled units (derivative k times h^k) the map does not depend on h:
-// with A = left-end data, B = right-end data, C = scaled Taylor coefficients at the left end,
-//   C_high = GA A + GB B  (left-end derivatives m..2m-1),
-//   right-end derivatives m..2m-1 = RA A + RB B.
-struct HermiteMaps {
-  Eigen::MatrixXd GA, GB, RA, RB;
-  explicit HermiteMaps(int m) {
-    // sum_{k>=j} C_k / (k-j)! = B_j: split into known low (k < m) and unknown high parts
-    Eigen::MatrixXd M0(m, m), T = Eigen::MatrixXd::Zero(m, m), E = Eigen::MatrixXd::Zero(m, m);
-    for (int j = 0; j < m; ++j)
-      for (int k = m; k < 2 * m; ++k) M0(j, k - m) = 1 / factorial(k - j);
-    for (int j = 0; j < m; ++j)
-      for (int l = j; l < m; ++l) T(j, l) = 1 / factorial(l - j);
-    for (int k = m; k < 2 * m; ++k)
-      for (int l = k; l < 2 * m; ++l) E(k - m, l - m) = 1 / factorial(l - k);
-    const Eigen::MatrixXd P = M0.fullPivLu().inverse();
-    GB = P;
-    GA = -P * T;
-    RA = E * GA;
-    RB = E * GB;
-  }
-};
-
-// The natural spline of order 2m through (x_i, g_i); needs n >= m + 1 (callers ask n >= 2m).
-NaturalSpline natural_spline(int m, const std::vector<double>& x, const std::vector<double>& g) {
-  const std::size_t n = x.size();
-  const int mm1 = m - 1;
-  // derivatives 0..m-1 at every knot
-  std::vector<double> D(n * m, 0.0);
-  for (std::size_t i = 0; i < n; ++i) D[i * m] = g[i];
-  const HermiteMaps H(m);
-
-  if (m >= 2) {
-    // unknowns u_{i,l} = s^(l)(x_i) * s_i^l (l = 1..m-1), s_i = shortest neighbouring interval;
-    // equations: s^(k) continuous at interior knots and 0 at the ends (k = m..2m-2), row k of
-    // knot i scaled by s_i^k
-    std::vector<double> scale(n);
-    for (std::size_t i = 0; i < n; ++i) {
-      const double a = i > 0 ? x[i] - x[i - 1] : std::numeric_limits<double>::infinity();
-      const double b = i + 1 < n ? x[i + 1] - x[i] : std::numeric_limits<double>::infinity();
-      scale[i] = std::min(a, b);
-    }
-    const Eigen::Index size = static_cast<Eigen::Index>(n) * mm1;
-    std::vector<Eigen::Triplet<double>> entries;
-    entries.reserve(static_cast<std::size_t>(size) * 2 * mm1);
-    Eigen::VectorXd rhs = Eigen::VectorXd::Zero(size);
-    auto row_of = [&](std::size_t knot, int k) {
-      return static_cast<Eigen::Index>(knot) * mm1 + (k - m);
-    };
-    auto col_of = [&](std::size_t knot, int l) {
-      return static_cast<Eigen::Index>(knot) * mm1 + (l - 1);
-    };
-    // coefficient of knot var's derivative l (scaled) in the equation for derivative k at knot eq
-    auto add = [&](std::size_t eq, int k, std::size_t var, int l, double coefficient) {
-      if (l == 0)
-        rhs[row_of(eq, k)] -= coefficient * g[var];
-      else
-        entries.emplace_back(row_of(eq, k), col_of(var, l), coefficient);
-    };
-    for (std::size_t i = 0; i + 1 < n; ++i) {
-      const double h = x[i + 1] - x[i];
-      for (int k = m; k <= 2 * m - 2; ++k) {
-        // interval i's right end enters knot i+1's equation with +, its left end knot i's with -
-        const double row_right = std::pow(scale[i + 1] / h, k);
-        const double row_left = -std::pow(scale[i] / h, k);
-        for (int l = 0; l < m; ++l) {
-          const double col_a = std::pow(h / scale[i], l);      // A_l = u_{i,l} * col_a
-          const double col_b = std::pow(h / scale[i + 1], l);  // B_l = u_{i+1,l} * col_b
-          add(i + 1, k, i, l, row_right * H.RA(k - m, l) * col_a);
-          add(i + 1, k, i + 1, l, row_right * H.RB(k - m, l) * col_b);
-          add(i, k, i, l, row_left * H.GA(k - m, l) * col_a);
-          add(i, k, i + 1, l, row_left * H.GB(k - m, l) * col_b);
+    const double* k = x.data();
+    if (inv_spacing > 0) {
+      const double u = (t - k[0]) * inv_spacing;
+      if (u >= 0 && u < static_cast<double>(n - 1)) {  // false for NaN
+        const std::size_t i = static_cast<std::size_t>(u);
+        if (k[i] <= t) {
+          if (t < k[i + 1]) return i;
+          if (i + 2 < n && t < k[i + 2]) return i + 1;
+        } else if (i > 0 && k[i - 1] <= t) {
+          return i - 1;
         }
       }
     }
-    Eigen::SparseMatrix<double> A(size, size);
-    A.setFromTriplets(entries.begin(), entries.end());
-    Eigen::SparseLU<Eigen::SparseMatrix<double>> lu;
-    lu.compute(A);
-    Eigen::VectorXd u = lu.info() == Eigen::Success ? Eigen::VectorXd(lu.solve(rhs))
-                                                    : Eigen::VectorXd::Constant(size, kNaN);
-    for (std::size_t i = 0; i < n; ++i)
-      for (int l = 1; l < m; ++l) D[i * m + l] = u[col_of(i, l)] / std::pow(scale[i], l);
+    // branchless bisection for the last i in [0, n-2] with x_i <= t
+    const double* base = k;
+    for (std::size_t len = n - 1; len > 1;) {
+      const std::size_t half = len / 2;
+      base = base[half] <= t ? base + half : base;
+      len -= half;
+    }
+    return static_cast<std::size_t>(base - k);
   }
 
-  NaturalSpline s;
-  s.m = m;
-  s.x = x;
-  s.piece.assign((n - 1) * 2 * m, 0.0);
-  Eigen::VectorXd A(m), B(m);
-  for (std::size_t i = 0; i + 1 < n; ++i) {
-    const double h = x[i + 1] - x[i];
-    for (int l = 0; l < m; ++l) {
-      A[l] = D[i * m + l] * std::pow(h, l);
-      B[l] = D[(i + 1) * m + l] * std::pow(h, l);
+  template <int M>
+  FunctionValue eval_order(double t) const {
+    const std::size_t n = x.size();
+    if (t < x[0]) return horner<M>(left.data(), t - x[0]);
+    if (t >= x[n - 1]) return horner<M>(right.data(), t - x[n - 1]);
+    const std::size_t i = interval(t);
+    return horner<2 * M>(&piece[i * 2 * M], t - x[i]);
+  }
+
+  FunctionValue eval(double t) const {
+    switch (m) {
+      case 1: return eval_order<1>(t);
+      case 2: return eval_order<2>(t);
+      case 3: return eval_order<3>(t);
+      case 4: return eval_order<4>(t);
+      case 5: return eval_order<5>(t);
+      case 6: return eval_order<6>(t);
+      case 7: return eval_order<7>(t);
+      default: return eval_order<8>(t);
     }
-    const Eigen::VectorXd high = H.GA * A + H.GB * B;
-    double* a = &s.piece[i * 2 * m];
-    for (int k = 0; k < 2 * m; ++k)
-      a[k] = (k < m ? A[k] : high[k - m]) / (std::pow(h, k) * factorial(k));
   }
-  s.left.resize(m);
-  s.right.resize(m);
-  for (int k = 0; k < m; ++k) {
-    s.left[k] = D[k] / factorial(k);
-    s.right[k] = D[(n - 1) * m + k] / factorial(k);
-  }
-  return s;
-}
+};
+static_assert(kMaxHalfOrder == 8, "NaturalSpline::eval dispatches half orders 1..8");
 
 // ---------------------------------------------------------------------------------------------
 // Woltring's smoothing: minimize sum w_i (y_i - g_i)^2 + p * integral (s^(m))^2 over natural
@@ -672,74 +603,390 @@ SmoothingProblem smoothing_problem(int m, const std::vector<double>& x,
   return pb;
 }
 
-SmoothingResult smooth_at(const SmoothingProblem& pb, double p) {
-  const int m = pb.m;
-  const std::size_t nq = pb.nq, band = m + 1;
-  SmoothingResult out;
-  out.p = p;
-  // M = R + p Q'W^-1 Q = L D L' (banded, L unit lower with m subdiagonals)
-  std::vector<double> L(nq * band, 0.0), D(nq, 0.0);
-  auto Mjd = [&](std::size_t j, std::size_t d) {
-    return pb.r[j * band + d] + p * pb.qwq[j * band + d];
-  };
+// Buffers for smooth_at, reused across the trial p of one search.
+struct SmoothingWork {
+  std::vector<double> L, D, y, c, g, Z;
+  explicit SmoothingWork(const SmoothingProblem& pb)
+      : L(pb.nq * (pb.m + 1)), D(pb.nq), y(pb.nq), c(pb.nq), g(pb.n), Z(pb.nq * (pb.m + 1)) {}
+};
+
+// The smoothing spline for p: fitted values in work.g, RSS and tr(I - A) returned. M is the half
+// order as a constant (the operations, and so the results, are those of any m).
+template <int M>
+void smooth_at_order(const SmoothingProblem& pb, double p, SmoothingWork& work, double& rss,
+                     double& trace) {
+  constexpr std::size_t m = M, band = M + 1;
+  const std::size_t nq = pb.nq;
+  const double* const r = pb.r.data();
+  const double* const qwq = pb.qwq.data();
+  double* const L = work.L.data();
+  double* const D = work.D.data();
+  double* const y = work.y.data();
+  double* const c = work.c.data();
+  double* const g = work.g.data();
+  double* const Z = work.Z.data();
+  // The three recurrences of each pass are independent: interleaving them (rather than running
+  // one loop each) lets them overlap; every value gets the same operations in the same order.
+  // Pass 1, ascending: M = R + p Q'W^-1 Q = L D L' (banded, L unit lower with m subdiagonals),
+  // y = L^-1 Q'y, c = D^-1 y.
   for (std::size_t j = 0; j < nq; ++j) {
     // row j: L(j, j-d) for d = m..1, then D(j)
-    for (std::size_t d = std::min<std::size_t>(m, j); d >= 1; --d) {
+    const std::size_t reach = std::min(m, j);
+    for (std::size_t d = reach; d >= 1; --d) {
       const std::size_t k = j - d;
-      double v = Mjd(j, d);
-      for (std::size_t e = d + 1; e <= static_cast<std::size_t>(m) && e <= j; ++e) {
+      double v = r[j * band + d] + p * qwq[j * band + d];
+      for (std::size_t e = d + 1; e <= reach; ++e) {
         const std::size_t i = j - e;  // i < k, within the band of both j and k
         v -= L[j * band + e] * L[k * band + (k - i)] * D[i];
       }
       L[j * band + d] = v / D[k];
     }
-    double dj = Mjd(j, 0);
-    for (std::size_t d = 1; d <= static_cast<std::size_t>(m) && d <= j; ++d)
-      dj -= L[j * band + d] * L[j * band + d] * D[j - d];
+    double dj = r[j * band] + p * qwq[j * band];
+    for (std::size_t d = 1; d <= reach; ++d) dj -= L[j * band + d] * L[j * band + d] * D[j - d];
     D[j] = dj;
+    double yj = pb.qty[j];
+    for (std::size_t d = 1; d <= reach; ++d) yj -= L[j * band + d] * y[j - d];
+    y[j] = yj;
+    c[j] = yj / dj;
   }
-  // c = M^-1 Q'y
-  std::vector<double> c(pb.qty);
-  for (std::size_t j = 0; j < nq; ++j)
-    for (std::size_t d = 1; d <= static_cast<std::size_t>(m) && d <= j; ++d)
-      c[j] -= L[j * band + d] * c[j - d];
-  for (std::size_t j = 0; j < nq; ++j) c[j] /= D[j];
-  for (std::size_t j = nq; j-- > 0;)
-    for (std::size_t d = 1; d <= static_cast<std::size_t>(m) && j + d < nq; ++d)
-      c[j] -= L[(j + d) * band + d] * c[j + d];
-  // g = y - p W^-1 Q c
-  out.g = pb.y;
-  for (std::size_t j = 0; j < nq; ++j)
-    for (int r = 0; r <= m; ++r) out.g[j + r] -= p * pb.q[j * band + r] * c[j] / pb.w[j + r];
-  for (std::size_t i = 0; i < pb.n; ++i)
-    out.rss += pb.w[i] * (pb.y[i] - out.g[i]) * (pb.y[i] - out.g[i]);
-  // band of Z = M^-1: Z_ij = delta_ij / D_i - sum_{k=i+1..i+m} L_ki Z_kj (j >= i), backwards
-  std::vector<double> Z(nq * band, 0.0);  // Z[j*band + d] = Z(j, j-d)
+  // Pass 2, descending: c = L'^-1 c, and the band of Z = M^-1:
+  // Z_ij = delta_ij / D_i - sum_{k=i+1..i+m} L_ki Z_kj (j >= i), Z[j*band + d] = Z(j, j-d);
+  // every Z(k, j) read is within the band (|k - j| <= m)
   auto zget = [&](std::size_t a, std::size_t b) {
-    if (a < b) std::swap(a, b);
-    return a - b > static_cast<std::size_t>(m) ? 0.0 : Z[a * band + (a - b)];
+    return a < b ? Z[b * band + (b - a)] : Z[a * band + (a - b)];
   };
   for (std::size_t i = nq; i-- > 0;) {
-    for (std::size_t jd = std::min<std::size_t>(m, nq - 1 - i); jd >= 1; --jd) {
+    const std::size_t reach = std::min(m, nq - 1 - i);
+    for (std::size_t d = 1; d <= reach; ++d) c[i] -= L[(i + d) * band + d] * c[i + d];
+    for (std::size_t jd = reach; jd >= 1; --jd) {
       const std::size_t j = i + jd;
       double v = 0;
-      for (std::size_t kd = 1; kd <= static_cast<std::size_t>(m) && i + kd < nq; ++kd)
-        v -= L[(i + kd) * band + kd] * zget(i + kd, j);
+      for (std::size_t kd = 1; kd <= reach; ++kd) v -= L[(i + kd) * band + kd] * zget(i + kd, j);
       Z[j * band + jd] = v;
     }
     double v = 1 / D[i];
-    for (std::size_t kd = 1; kd <= static_cast<std::size_t>(m) && i + kd < nq; ++kd)
-      v -= L[(i + kd) * band + kd] * zget(i + kd, i);
+    for (std::size_t kd = 1; kd <= reach; ++kd) v -= L[(i + kd) * band + kd] * zget(i + kd, i);
     Z[i * band] = v;
   }
+  // Pass 3, ascending: g = y - p W^-1 Q c (g_j is final once c_j is applied), RSS, tr(Z Q'W^-1 Q)
+  std::copy(pb.y.begin(), pb.y.end(), g);
+  rss = 0;
   double tr = 0;
   for (std::size_t j = 0; j < nq; ++j) {
-    tr += Z[j * band] * pb.qwq[j * band];
-    for (std::size_t d = 1; d <= static_cast<std::size_t>(m) && d <= j; ++d)
-      tr += 2 * Z[j * band + d] * pb.qwq[j * band + d];
+    for (std::size_t k = 0; k <= m; ++k) g[j + k] -= p * pb.q[j * band + k] * c[j] / pb.w[j + k];
+    rss += pb.w[j] * (pb.y[j] - g[j]) * (pb.y[j] - g[j]);
+    tr += Z[j * band] * qwq[j * band];
+    const std::size_t reach = std::min(m, j);
+    for (std::size_t d = 1; d <= reach; ++d) tr += 2 * Z[j * band + d] * qwq[j * band + d];
   }
-  out.trace = p * tr;
+  for (std::size_t i = nq; i < pb.n; ++i) rss += pb.w[i] * (pb.y[i] - g[i]) * (pb.y[i] - g[i]);
+  trace = p * tr;
+}
+
+// RSS and tr(I - A) for p (fitted values left in work.g).
+void smooth_at(const SmoothingProblem& pb, double p, SmoothingWork& work, double& rss,
+               double& trace) {
+  switch (pb.m) {
+    case 1: return smooth_at_order<1>(pb, p, work, rss, trace);
+    case 2: return smooth_at_order<2>(pb, p, work, rss, trace);
+    case 3: return smooth_at_order<3>(pb, p, work, rss, trace);
+    case 4: return smooth_at_order<4>(pb, p, work, rss, trace);
+    case 5: return smooth_at_order<5>(pb, p, work, rss, trace);
+    case 6: return smooth_at_order<6>(pb, p, work, rss, trace);
+    case 7: return smooth_at_order<7>(pb, p, work, rss, trace);
+    default: return smooth_at_order<8>(pb, p, work, rss, trace);
+  }
+}
+
+SmoothingResult smooth_at(const SmoothingProblem& pb, double p, SmoothingWork& work) {
+  SmoothingResult out;
+  out.p = p;
+  smooth_at(pb, p, work, out.rss, out.trace);
+  out.g = work.g;
   return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Building a natural spline through (x_i, g_i), as GCVSPL represents it: s^(m) = sum_j c_j K_j
+// (the Peano kernels above) with R c = Q'g, the banded system of the smoothing problem at p = 0
+// (its m-th divided differences of g are those of s). The power coefficients of each interval
+// then come from local, well-conditioned steps:
+// - derivatives m..2m-1 at x_i+ are those of the spline sum_j c_j K_j of order m (de Boor:
+//   differences of its B-spline coefficients and B-spline values of lower orders at the knot);
+// - derivatives 1..m-1 at x_i: on m neighbouring knots x_j, s = q + J with J the m-fold integral
+//   of s^(m) from x_i (its Taylor data carried from knot to knot, 0 below order m at x_i) and q a
+//   polynomial of degree m-1, which the m values g_j - J(x_j) give by Newton interpolation.
+// Everything is O(n m^3), with one band solve of half-bandwidth m-1 (LDL', as GCVSPL solves its
+// band systems). A solve for the derivatives at the knots instead (Hermite form) has a matrix
+// whose condition number grows by two to three orders of magnitude per half order (7e3 for m = 4,
+// 2e14 for m = 8 on even knots); here every step is well conditioned: on random data with knot
+// spacings varying 20-fold, the values and two derivatives are within 1e-14 (relative) of the
+// spline computed in quadruple precision for half orders 1..4, 2e-12 for 5..7 and 1e-10 for 8.
+// Knots enter only through differences of nearby knots (never a knot plus an offset), so data
+// late in a trial (x ~ 1000 s, h ~ 1 ms) are as accurate as data at 0.
+
+// Gauss-Legendre rules with k = 1..kMaxHalfOrder nodes on [0, 1], computed once.
+struct GaussRule {
+  double node[kMaxHalfOrder] = {}, weight[kMaxHalfOrder] = {};
+};
+
+const GaussRule& unit_gauss_rule(int k) {
+  static const std::vector<GaussRule> rules = [] {
+    std::vector<GaussRule> r(kMaxHalfOrder + 1);
+    std::vector<double> nodes, weights;
+    for (int q = 1; q <= kMaxHalfOrder; ++q) {
+      gauss_legendre(q, nodes, weights);
+      for (int g = 0; g < q; ++g) {
+        r[q].node[g] = (nodes[g] + 1) / 2;
+        r[q].weight[g] = weights[g] / 2;
+      }
+    }
+    return r;
+  }();
+  return rules[k];
+}
+
+// The knot interval [t_mu, t_mu+1] of a knot sequence t, for B-splines of order K (Cox-de Boor as
+// de Boor's BSPLVB computes it, with the reciprocal knot spans formed once per interval).
+template <int K>
+struct KnotInterval {
+  double inv[K][K] = {};  // inv[j][i] = 1 / (t_mu+i+1 - t_mu-j+i)
+  double right[K] = {};   // t_mu+j+1 - t_mu
+  double left[K] = {};    // t_mu - t_mu-j
+
+  KnotInterval(const double* t, std::size_t mu) {
+    for (int j = 0; j + 1 < K; ++j) {
+      right[j] = t[mu + j + 1] - t[mu];
+      left[j] = t[mu] - t[mu - j];
+      for (int i = 0; i <= j; ++i) inv[j][i] = 1 / (t[mu + i + 1] - t[mu - j + i]);
+    }
+  }
+  // b[r] = N_{mu-K+1+r, K}(t_mu + u); with `orders`, (*orders)[q][r] = N_{mu-q+r, q+1} too.
+  void values(double u, double* b, double (*orders)[K][K] = nullptr) const {
+    double dr[K], dl[K];
+    b[0] = 1;
+    if (orders) (*orders)[0][0] = 1;
+    for (int j = 0; j + 1 < K; ++j) {
+      dr[j] = right[j] - u;
+      dl[j] = u + left[j];
+      double saved = 0;
+      for (int i = 0; i <= j; ++i) {
+        const double term = b[i] * inv[j][i];
+        b[i] = saved + dr[i] * term;
+        saved = dl[j - i] * term;
+      }
+      b[j + 1] = saved;
+      if (orders)
+        for (int i = 0; i <= j + 1; ++i) (*orders)[j + 1][i] = b[i];
+    }
+  }
+};
+
+// p(u) = sum_k a[k] u^k rewritten in powers of (u - h): its Taylor coefficients at u = h.
+template <int C>
+void taylor_shift(double* a, double h) {
+  for (int i = 0; i + 1 < C; ++i)
+    for (int j = C - 2; j >= i; --j) a[j] += h * a[j + 1];
+}
+
+// Banded LDL' in place: a[j*W + d] = A(j, j-d) (d < W) becomes L(j, j-d) (d >= 1) and D(j)
+// (d = 0); then b is overwritten by A^-1 b. Returns false unless A is positive definite.
+template <int W>
+bool band_ldlt_solve(std::size_t N, double* a, double* b) {
+  for (std::size_t j = 0; j < N; ++j) {
+    double* row = &a[j * W];
+    const int reach = static_cast<int>(std::min<std::size_t>(W - 1, j));
+    for (int d = reach; d >= 1; --d) {
+      const std::size_t k = j - d;
+      double v = row[d];
+      for (int e = d + 1; e <= reach; ++e) v -= row[e] * a[k * W + (e - d)] * a[(j - e) * W];
+      row[d] = v / a[k * W];
+    }
+    double dj = row[0];
+    for (int d = 1; d <= reach; ++d) dj -= row[d] * row[d] * a[(j - d) * W];
+    if (!(dj > 0) || !std::isfinite(dj)) return false;
+    row[0] = dj;
+  }
+  for (std::size_t j = 0; j < N; ++j) {
+    const int reach = static_cast<int>(std::min<std::size_t>(W - 1, j));
+    for (int d = 1; d <= reach; ++d) b[j] -= a[j * W + d] * b[j - d];
+  }
+  for (std::size_t j = 0; j < N; ++j) b[j] /= a[j * W];
+  for (std::size_t j = N; j-- > 0;) {
+    const int reach = static_cast<int>(std::min<std::size_t>(W - 1, N - 1 - j));
+    for (int d = 1; d <= reach; ++d) b[j] -= a[(j + d) * W + d] * b[j + d];
+  }
+  return true;
+}
+
+// Work space of at least `size` doubles for natural_spline, kept per thread between calls
+// (fitting many columns one after another then allocates nothing but the results); one that grew
+// beyond 4 MB is released at the next call.
+double* spline_scratch(std::size_t size) {
+  thread_local std::vector<double> scratch;
+  constexpr std::size_t kKeep = std::size_t{1} << 19;  // doubles
+  if (scratch.size() > kKeep && size <= kKeep) std::vector<double>().swap(scratch);
+  if (scratch.size() < size) scratch.resize(size);
+  return scratch.data();
+}
+
+// The natural spline of order 2M through (x_i, g_i) (M >= 2, n >= 2M): fills s.piece, s.right.
+template <int M>
+void natural_spline_coefficients(const std::vector<double>& x, const std::vector<double>& g,
+                                 NaturalSpline& s) {
+  constexpr int K2 = 2 * M;
+  const std::size_t n = x.size(), nq = n - M;
+  // work space: padded knots, kernel scales, R, c, B-spline coefficients of s^(M)
+  const std::size_t nt = n + 2 * M, nk = nq + 2 * (M - 1), nr = nk * M, nb = n + M;
+  double* const t = spline_scratch(nt + nk + nr + nq + nb);
+  double* const kscale = t + nt;
+  double* const Rp = kscale + nk;
+  double* const c = Rp + nr;
+  double* const bc = c + nq;
+  // knots padded by M on each side (B-splines reaching them get coefficient 0): t[i + M] = x_i
+  std::copy(x.begin(), x.end(), t + M);
+  for (int q = 1; q <= M; ++q) {
+    t[M - q] = x[0] - q * (x[1] - x[0]);
+    t[n - 1 + M + q] = x[n - 1] + q * (x[n - 1] - x[n - 2]);
+  }
+  // K_j = kscale[j + M-1] N_j, kscale = 1 / ((M-1)! (x_j+M - x_j)), padded with M-1 zeros on
+  // each side so that every interval sees M kernels (those beyond the real ones are 0)
+  const double norm = factorial(M - 1);
+  std::fill(kscale, kscale + nk, 0.0);
+  for (std::size_t j = 0; j < nq; ++j) kscale[j + M - 1] = 1 / (norm * (x[j + M] - x[j]));
+  // R (lower band of width M, rows padded likewise) by Gauss-Legendre with M nodes per interval
+  // (exact: the integrand has degree 2M-2); on interval i kernel j = i-M+1+r is row i+r
+  const GaussRule& rule = unit_gauss_rule(M);
+  std::fill(Rp, Rp + nr, 0.0);
+  for (std::size_t i = 0; i + 1 < n; ++i) {
+    const KnotInterval<M> iv(t, i + M);
+    const double h = x[i + 1] - x[i];
+    double b[M], kv[M];
+    for (int gi = 0; gi < M; ++gi) {
+      iv.values(h * rule.node[gi], b);
+      const double wgt = rule.weight[gi] * h;
+      for (int r = 0; r < M; ++r) kv[r] = b[r] * kscale[i + r];
+      for (int r = 0; r < M; ++r) {
+        double* row = &Rp[(i + r) * M];
+        const double wr = wgt * kv[r];
+        for (int q = 0; q <= r; ++q) row[r - q] += wr * kv[q];
+      }
+    }
+  }
+  double* R = &Rp[(M - 1) * M];
+  // c = R^-1 Q'g, Q'g the divided differences of order M of g
+  {  // first order in bc (n values), then the higher ones in place; order M is Q'g
+    for (std::size_t j = 0; j + 1 < n; ++j) bc[j] = (g[j + 1] - g[j]) / (x[j + 1] - x[j]);
+    for (std::size_t ord = 2; ord <= static_cast<std::size_t>(M); ++ord)
+      for (std::size_t j = 0; j + ord < n; ++j) bc[j] = (bc[j + 1] - bc[j]) / (x[j + ord] - x[j]);
+    std::copy(bc, bc + nq, c);
+  }
+  if (!band_ldlt_solve<M>(nq, R, c)) std::fill(c, c + nq, kNaN);
+  // s^(M) = sum_J bc[J] N_{J,M} over the padded knots (J = j + M; 0 beyond the real kernels)
+  std::fill(bc, bc + nb, 0.0);
+  for (std::size_t j = 0; j < nq; ++j) bc[j + M] = c[j] * kscale[j + M - 1];
+  // high coefficients: a_M+r = s^(M+r)(x_i+) / (M+r)!
+  double inv_fact[K2];
+  for (int q = 0; q < K2; ++q) inv_fact[q] = 1 / factorial(q);
+  for (std::size_t i = 0; i + 1 < n; ++i) {
+    const KnotInterval<M> iv(t, i + M);
+    double b[M], orders[M][M];
+    iv.values(0.0, b, &orders);
+    double cc[M];  // B-spline coefficients J = i+1+q of the r-th derivative (order M-r)
+    for (int q = 0; q < M; ++q) cc[q] = bc[i + 1 + q];
+    double* a = &s.piece[i * K2];
+    for (int r = 0; r < M; ++r) {
+      if (r > 0)
+        for (int q = M - 1; q >= r; --q) {
+          const std::size_t J = i + 1 + q;
+          cc[q] = (M - r) * (cc[q] - cc[q - 1]) / (t[J + M - r] - t[J]);
+        }
+      double v = 0;
+      for (int q = 0; q < M - r; ++q) v += cc[r + q] * orders[M - r - 1][q];
+      a[M + r] = v * inv_fact[M + r];
+    }
+  }
+  // low coefficients: a_l = s^(l)(x_i) / l! from the M knots j0..j0+M-1 around x_i
+  constexpr std::size_t back = (M - 1) / 2;
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t j0 = std::min(i > back ? i - back : 0, n - M);
+    double z[M] = {}, f[M] = {};  // Newton nodes relative to x_i (x_i first) and values g - J
+    int cnt = 0;
+    z[cnt] = 0;
+    f[cnt++] = g[i];
+    {  // forward: J's Taylor coefficients, 0 below order M at x_i
+      double tau[K2] = {};
+      for (std::size_t q = i; q + 1 < j0 + M; ++q) {
+        const double* a = &s.piece[q * K2];
+        for (int r = 0; r < M; ++r) tau[M + r] = a[M + r];
+        taylor_shift<K2>(tau, x[q + 1] - x[q]);
+        z[cnt] = x[q + 1] - x[i];
+        f[cnt++] = g[q + 1] - tau[0];
+      }
+    }
+    {  // backward: J = (polynomial of degree M-1) + (high part of the interval's polynomial)
+      double tau[M] = {};
+      for (std::size_t q = i; q > j0; --q) {
+        const double h = x[q] - x[q - 1];
+        const double* a = &s.piece[(q - 1) * K2];
+        double hp[K2] = {};
+        for (int r = 0; r < M; ++r) hp[M + r] = a[M + r];
+        taylor_shift<K2>(hp, h);  // about x_q
+        for (int l = 0; l < M; ++l) tau[l] -= hp[l];
+        taylor_shift<M>(tau, -h);
+        z[cnt] = x[q - 1] - x[i];
+        f[cnt++] = g[q - 1] - tau[0];
+      }
+    }
+    // Newton divided differences, then the power form in u = t - x_i
+    for (int ord = 1; ord < M; ++ord)
+      for (int q = M - 1; q >= ord; --q) f[q] = (f[q] - f[q - 1]) / (z[q] - z[q - ord]);
+    double p[M] = {};
+    p[0] = f[M - 1];
+    for (int q = M - 2; q >= 0; --q) {  // p <- f[q] + (u - z_q) p
+      for (int e = M - 1 - q; e >= 1; --e) p[e] = p[e - 1] - z[q] * p[e];
+      p[0] = f[q] - z[q] * p[0];
+    }
+    p[0] = g[i];
+    double* low = i + 1 < n ? &s.piece[i * K2] : s.right.data();
+    for (int l = 0; l < M; ++l) low[l] = p[l];
+  }
+}
+
+// The natural spline of order 2m through (x_i, g_i); x strictly increasing, n >= 2m.
+NaturalSpline natural_spline(int m, std::vector<double> x, const std::vector<double>& g) {
+  const std::size_t n = x.size(), mh = static_cast<std::size_t>(m);
+  NaturalSpline s;
+  s.m = m;
+  s.piece.assign((n - 1) * 2 * mh, 0.0);
+  s.right.assign(mh, 0.0);
+  switch (m) {
+    case 1:  // a broken line
+      for (std::size_t i = 0; i + 1 < n; ++i) {
+        s.piece[2 * i] = g[i];
+        s.piece[2 * i + 1] = (g[i + 1] - g[i]) / (x[i + 1] - x[i]);
+      }
+      s.right[0] = g[n - 1];
+      break;
+    case 2: natural_spline_coefficients<2>(x, g, s); break;
+    case 3: natural_spline_coefficients<3>(x, g, s); break;
+    case 4: natural_spline_coefficients<4>(x, g, s); break;
+    case 5: natural_spline_coefficients<5>(x, g, s); break;
+    case 6: natural_spline_coefficients<6>(x, g, s); break;
+    case 7: natural_spline_coefficients<7>(x, g, s); break;
+    default: natural_spline_coefficients<8>(x, g, s); break;
+  }
+  s.left.assign(s.piece.begin(), s.piece.begin() + m);  // derivatives 0..m-1 at x_0
+  // evenly spaced knots (to within a quarter interval): interval() guesses from the spacing
+  if (x[n - 1] > x[0]) {
+    const double spacing = (x[n - 1] - x[0]) / static_cast<double>(n - 1);
+    bool even = true;
+    for (std::size_t i = 0; i < n && even; ++i)
+      even = std::abs(x[i] - (x[0] + spacing * static_cast<double>(i))) <= 0.25 * spacing;
+    s.inv_spacing = even ? 1 / spacing : 0;
+  }
+  s.x = std::move(x);
+  return s;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -748,13 +995,13 @@ SmoothingResult smooth_at(const SmoothingProblem& pb, double p) {
 class GcvSpline final : public Function {
  public:
   // `y` and `error_variance` are what the element says (written back as such); `fitted` are the
-  // spline's values at the knots.
+  // spline's values at the knots (nullptr: y itself, an interpolating spline).
   GcvSpline(int half_order, std::vector<double> x, std::vector<double> y, double error_variance,
-            const std::vector<double>& fitted)
+            const std::vector<double>* fitted = nullptr)
       : half_order_(half_order),
         error_variance_(error_variance),
         y_(std::move(y)),
-        spline_(natural_spline(half_order, x, fitted)) {}
+        spline_(natural_spline(half_order, std::move(x), fitted ? *fitted : y_)) {}
   FunctionValue eval(double t) const override { return spline_.eval(t); }
   std::string type() const override { return "GCVSpline"; }
   std::unique_ptr<Function> clone() const override { return std::make_unique<GcvSpline>(*this); }
@@ -773,8 +1020,6 @@ class GcvSpline final : public Function {
   NaturalSpline spline_;
 };
 
-constexpr int kMaxHalfOrder = 8;
-
 std::string check_gcv(int half_order, const std::vector<double>& x, const std::vector<double>& y) {
   if (half_order < 1 || half_order > kMaxHalfOrder)
     return fmt::format("<half_order> must be 1..{} (degree 2*half_order-1), found {}",
@@ -783,26 +1028,24 @@ std::string check_gcv(int half_order, const std::vector<double>& x, const std::v
                       fmt::format(" (2*half_order for half_order {})", half_order));
 }
 
+// `with_spline` false leaves SplineFit::spline null (build_gcv builds its own).
 SplineFit fit_spline(int m, const std::vector<double>& x, const std::vector<double>& y,
-                     const SplineSmoothing& how);
+                     const SplineSmoothing& how, bool with_spline = true);
 
 // OpenSim's GCVSpline::createSimTKFunction: error variance 0 (GCVSPL then ends with the smallest
 // p it allows, i.e. interpolation), > 0 prescribed error variance (mode 3), < 0 GCV (mode 2).
 FunctionPtr build_gcv(int m, std::vector<double> x, std::vector<double> y, double error_variance) {
-  if (error_variance == 0) {
-    std::vector<double> fitted = y;
-    return std::make_shared<GcvSpline>(m, std::move(x), std::move(y), 0.0, fitted);
-  }
+  if (error_variance == 0) return std::make_shared<GcvSpline>(m, std::move(x), std::move(y), 0.0);
   SplineSmoothing how;
   how.mode =
       error_variance > 0 ? SplineSmoothing::Mode::error_variance : SplineSmoothing::Mode::gcv;
   how.value = error_variance > 0 ? error_variance : 0;
-  const SplineFit fit = fit_spline(m, x, y, how);
-  return std::make_shared<GcvSpline>(m, std::move(x), std::move(y), error_variance, fit.fitted);
+  const SplineFit fit = fit_spline(m, x, y, how, false);
+  return std::make_shared<GcvSpline>(m, std::move(x), std::move(y), error_variance, &fit.fitted);
 }
 
 SplineFit fit_spline(int m, const std::vector<double>& x, const std::vector<double>& y,
-                     const SplineSmoothing& how) {
+                     const SplineSmoothing& how, bool with_spline) {
   using Mode = SplineSmoothing::Mode;
   const std::size_t n = x.size();
   SplineFit fit;
@@ -815,7 +1058,7 @@ SplineFit fit_spline(int m, const std::vector<double>& x, const std::vector<doub
     const double trn = r.trace / n;
     fit.gcv = r.p > 0 ? fit.mean_squared_residual / (trn * trn) : kNaN;
     fit.error_variance = r.p > 0 ? r.rss / r.trace : kNaN;
-    fit.spline = std::make_shared<GcvSpline>(m, x, fit.fitted, 0.0, fit.fitted);
+    if (with_spline) fit.spline = std::make_shared<GcvSpline>(m, x, fit.fitted, 0.0);
     return fit;
   };
   const bool interpolate = how.mode == Mode::interpolate ||
@@ -829,27 +1072,37 @@ SplineFit fit_spline(int m, const std::vector<double>& x, const std::vector<doub
   }
   const std::vector<double> w = how.weights.empty() ? std::vector<double>(n, 1.0) : how.weights;
   const SmoothingProblem pb = smoothing_problem(m, x, y, w);
-  if (how.mode == Mode::smoothing_parameter) return finish(smooth_at(pb, how.value), pb.p_scale);
+  SmoothingWork work(pb);
+  if (how.mode == Mode::smoothing_parameter)
+    return finish(smooth_at(pb, how.value, work), pb.p_scale);
 
   // p is kept within [1e-15, 1e15] * p_scale, as GCVSPL keeps p*el within [eps, 1/eps]
   const double p_min = 1e-15 * pb.p_scale, p_max = 1e15 * pb.p_scale;
-  auto at = [&](double p) { return smooth_at(pb, std::clamp(p, p_min, p_max)); };
+  auto at = [&](double p) { return smooth_at(pb, std::clamp(p, p_min, p_max), work); };
+  // RSS and tr(I - A) only (no copy of the fitted values)
+  auto trial = [&](double p, double& rss, double& trace) {
+    smooth_at(pb, std::clamp(p, p_min, p_max), work, rss, trace);
+  };
   if (how.mode == Mode::residual_dof) {
     // tr(I - A) grows with p: bisection on log p
     double lo = std::log(p_min), hi = std::log(p_max);
-    if (at(p_max).trace <= how.value) {
+    double rss = 0, trace = 0;
+    trial(p_max, rss, trace);
+    if (trace <= how.value) {
       fit.message = "the requested residual degrees of freedom need p beyond the searched range";
       return finish(at(p_max), pb.p_scale);
     }
     for (int it = 0; it < 200 && hi - lo > 1e-12; ++it) {
       const double mid = (lo + hi) / 2;
-      (at(std::exp(mid)).trace < how.value ? lo : hi) = mid;
+      trial(std::exp(mid), rss, trace);
+      (trace < how.value ? lo : hi) = mid;
     }
     return finish(at(std::exp((lo + hi) / 2)), pb.p_scale);
   }
   auto criterion = [&](double p) {
-    const SmoothingResult r = at(p);
-    const double esn = r.rss / n, trn = r.trace / n;
+    double rss = 0, trace = 0;
+    trial(p, rss, trace);
+    const double esn = rss / n, trn = trace / n;
     if (how.mode == Mode::gcv) return esn / (trn * trn);
     return esn - how.value * (2 * trn - 1);  // predicted mean squared error (mode 3)
   };
