@@ -296,8 +296,11 @@ struct InverseKinematicsSolver::Impl {
     ceres::TinySolver<TinyFrameCost> tiny;
     tiny.options.max_num_iterations = opt.max_iterations;
     tiny.options.gradient_tolerance = 1e-14;
-    tiny.options.parameter_tolerance = 1e-2 * opt.accuracy;
+    tiny.options.parameter_tolerance = 1e-1 * opt.accuracy;
     tiny.options.function_tolerance = 1e-16;
+    // nearly Gauss-Newton from the first step: warm starts are close, so undamped steps converge
+    // quadratically (the damping still grows if a step fails)
+    tiny.options.initial_trust_region_radius = 1e10;
     const auto summary = tiny.Solve(f, &x);
     iterations += summary.iterations;
     bool ok = summary.status != ceres::TinySolver<TinyFrameCost>::HIT_MAX_ITERATIONS && x.allFinite();
