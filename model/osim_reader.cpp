@@ -76,16 +76,7 @@ double round6(double x) {
 }
 Vec3 round6(const Vec3& v) { return {round6(v.x()), round6(v.y()), round6(v.z())}; }
 
-// the element children of <objects> inside a set (or of the set itself for old files)
-std::vector<pugi::xml_node> set_objects(const pugi::xml_node& set) {
-  std::vector<pugi::xml_node> out;
-  if (!set) return out;
-  pugi::xml_node holder = set.child("objects");
-  if (!holder) holder = set;
-  for (pugi::xml_node c = holder.first_child(); c; c = c.next_sibling())
-    if (c.type() == pugi::node_element && std::string(c.name()) != "groups") out.push_back(c);
-  return out;
-}
+using xml::set_objects;
 
 // A frame fixed to a body: which body and where.
 struct FrameRef {

@@ -163,6 +163,16 @@ bool boolean(const Document& doc, const pugi::xml_node& node, const char* child,
   throw doc.error(c, "expected true or false, found '" + t + "'");
 }
 
+std::vector<pugi::xml_node> set_objects(const pugi::xml_node& set) {
+  std::vector<pugi::xml_node> out;
+  if (!set) return out;
+  pugi::xml_node holder = set.child("objects");
+  if (!holder) holder = set;
+  for (pugi::xml_node c = holder.first_child(); c; c = c.next_sibling())
+    if (c.type() == pugi::node_element && std::string(c.name()) != "groups") out.push_back(c);
+  return out;
+}
+
 pugi::xml_node find_child(const pugi::xml_node& node, const char* name) {
   if (auto c = node.child(name)) return c;
   if (auto objs = node.child("objects")) return objs.child(name);

@@ -58,6 +58,9 @@ bool boolean(const Document& doc, const pugi::xml_node& node, const char* child,
 bool parse_double(const std::string& token, double& out);
 /// Whitespace-separated tokens of a string.
 std::vector<std::string> split_ws(const std::string& s);
+/// The element children of an OpenSim set: those of its <objects> (or of the set itself in old
+/// files), <groups> left out.
+std::vector<pugi::xml_node> set_objects(const pugi::xml_node& set);
 /// Finds the first direct child element with this tag, or inside an <objects> child.
 pugi::xml_node find_child(const pugi::xml_node& node, const char* name);
 

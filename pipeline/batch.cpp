@@ -114,7 +114,31 @@ struct SubjectModel {
   std::string error;
   StageRecord scale;       ///< the scale stage, shared by the subject's trials
   std::vector<QualityRecord> quality;
+  /// SO's coordinate reserves on coordinates some muscle spans, with the ID column of their
+  /// coordinate (the reserve share's terms; the same for every trial of the subject)
+  std::vector<std::pair<std::string, std::string>> reserves;
 };
+
+// the reserves of parameters.so.force_set on the coordinates that muscles span (a moment arm at
+// the default pose): on the others the reserve is the only actuator and its share says nothing
+std::vector<std::pair<std::string, std::string>> spanned_reserves(const Model& model, const std::string& force_set) {
+  std::vector<std::pair<std::string, std::string>> out;
+  const Model with = with_force_set(model, force_set, false);
+  std::vector<bool> spanned(with.nq(), false);
+  Workspace ws(with);
+  const Eigen::VectorXd q0 = with.default_q();
+  forward_kinematics(with, ws, q0, Eigen::VectorXd::Zero(with.nq()));
+  Eigen::VectorXd r(with.nq());
+  for (const Force& f : with.forces) {
+    if (f.category != Force::Category::Muscle) continue;
+    geometry_path_moment_arms(with, ws, q0, f.path, r);
+    for (int k = 0; k < with.nq(); ++k) spanned[k] = spanned[k] || std::abs(r[k]) > 1e-6;
+  }
+  for (const Force& f : with.forces)
+    if (f.type == "CoordinateActuator" && f.coordinate >= 0 && spanned[f.coordinate])
+      out.emplace_back(f.name, generalized_force_label(with, f.coordinate));
+  return out;
+}
 
 // the subject's ScaleTool setup with the manifest's model, static trial, mass and height, and
 // outputs named for the pipeline; written beside the subject's results as scale_setup.xml
@@ -276,7 +300,7 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
 }
 
 TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model, const std::string& model_path,
-                       Progress& progress) {
+                       const std::vector<std::pair<std::string, std::string>>& reserves, Progress& progress) {
   const Manifest& m = *sh.manifest;
   const ParameterSet& P = m.parameters;
   TrialOutcome o;
@@ -385,28 +409,12 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
         // reserve share: RMS of each coordinate reserve's generalized force over the RMS of that
         // coordinate's inverse-dynamics moment; the largest over the reserves (Hicks et al. 2015
         // recommend reserves well below the net joint moments)
-        if (const std::string fsf = P.path("so", "force_set"); !fsf.empty() && id_forces.rows() > 0) {
-          const Model with = with_force_set(model, fsf, false);
+        if (!reserves.empty() && id_forces.rows() > 0) {
           const Table& force = o.series.back().table;
-          // coordinates some muscle spans (a moment arm at the default pose): on the others the
-          // reserve is the only actuator and its share says nothing about the muscles
-          std::vector<bool> spanned(with.nq(), false);
-          {
-            Workspace ws(with);
-            const Eigen::VectorXd q0 = with.default_q();
-            forward_kinematics(with, ws, q0, Eigen::VectorXd::Zero(with.nq()));
-            Eigen::VectorXd r(with.nq());
-            for (const Force& f : with.forces) {
-              if (f.category != Force::Category::Muscle) continue;
-              geometry_path_moment_arms(with, ws, q0, f.path, r);
-              for (int k = 0; k < with.nq(); ++k) spanned[k] = spanned[k] || std::abs(r[k]) > 1e-6;
-            }
-          }
           double worst = std::numeric_limits<double>::quiet_NaN();
-          for (const Force& f : with.forces) {
-            if (f.type != "CoordinateActuator" || f.coordinate < 0 || !spanned[f.coordinate]) continue;
-            const int fc = force.column(f.name);
-            const int ic = id_forces.column(generalized_force_label(with, f.coordinate));
+          for (const auto& [reserve, id_label] : reserves) {
+            const int fc = force.column(reserve);
+            const int ic = id_forces.column(id_label);
             if (fc < 0 || ic < 0) continue;
             const double rms_res = std::sqrt(force.data.col(fc).squaredNorm() / std::max<Eigen::Index>(force.rows(), 1));
             const double rms_id = std::sqrt(id_forces.data.col(ic).squaredNorm() / std::max<Eigen::Index>(id_forces.rows(), 1));
@@ -576,6 +584,8 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
       } else {
         sm.model = std::make_shared<const Model>(read_osim(sm.path));
       }
+      if (m.has_stage("so") && !m.parameters.string("so", "force_set").empty())
+        sm.reserves = spanned_reserves(*sm.model, m.parameters.path("so", "force_set"));
     } catch (const std::exception& e) {
       sm.error = e.what();
     }
@@ -598,7 +608,7 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
         o.stage = sm.scale_setup.empty() ? "model" : "scale";
         o.error = sm.error;
       } else {
-        o = run_trial(sh, *j.spec, *sm.model, sm.path, progress);
+        o = run_trial(sh, *j.spec, *sm.model, sm.path, sm.reserves, progress);
         if (!sm.scale_setup.empty()) {
           o.stages.insert(o.stages.begin(), sm.scale);
           o.quality.insert(o.quality.begin(), sm.quality.begin(), sm.quality.end());

@@ -4,50 +4,16 @@
 // splines, forces_to_exclude, and the generalized forces in multibody-tree order.
 #include <fmt/format.h>
 
-#include <cctype>
-#include <cmath>
-
-#include "model/error.hpp"
-#include "model/kinematics.hpp"
-#include "pipeline/external_loads.hpp"
-#include "pipeline/sto.hpp"
-#include "pipeline/tool_common.hpp"
-#include "pipeline/trial_loads.hpp"
-#include "solvers/filter.hpp"
-#include "solvers/inverse_dynamics.hpp"
-#include "pipeline/stages.hpp"
 #include <filesystem>
 #include <optional>
 
+#include "model/error.hpp"
+#include "pipeline/external_loads.hpp"
+#include "pipeline/stages.hpp"
+#include "pipeline/sto.hpp"
+#include "pipeline/tool_common.hpp"
+
 namespace cohort {
-
-namespace {
-
-std::string lower(std::string s) {
-  for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
-}  // namespace
-
-std::vector<bool> forces_excluded(const Model& model, const std::vector<std::string>& exclude,
-                                  std::vector<std::string>* warnings) {
-  std::vector<bool> off(model.forces.size(), false);
-  for (const auto& e : exclude) {
-    const std::string k = lower(e);
-    bool matched = false;
-    for (std::size_t i = 0; i < model.forces.size(); ++i) {
-      const Force& f = model.forces[i];
-      const bool hit = k == "all" || (k == "actuators" && f.category != Force::Category::Passive) ||
-                       (k == "muscles" && f.category == Force::Category::Muscle) || f.name == e;
-      if (hit) off[i] = true;
-      matched = matched || hit;
-    }
-    if (!matched && k != "all" && k != "actuators" && k != "muscles" && warnings)
-      warnings->push_back("forces_to_exclude names '" + e + "', which is no force or group of the model");
-  }
-  return off;
-}
 
 RunToolReport run_inverse_dynamics_tool(const SetupFile& setup, const RunToolOptions& opt) {
   RunToolReport rep;

@@ -1,5 +1,7 @@
 #include "pipeline/run_scale.hpp"
 
+#include "pipeline/stages.hpp"
+
 #include <fmt/format.h>
 
 #include <chrono>
@@ -371,35 +373,14 @@ ScaleToolOutcome scale_tool(const SetupFile& setup, const RunToolOptions& opt) {
     for (const auto& t : tasks) total_weight += t.weight;
     if (total_weight > 0)
       for (auto& t : tasks) t.weight /= total_weight;
-    std::vector<IKCoordinateTask> ctasks;
-    Table coord_file;
-    bool have_coord_file = false;
-    for (const auto& t : mp.tasks) {
-      if (t.marker || !t.apply) continue;
-      const int ic = model.coordinate_index(t.name);
-      if (ic < 0)
-        throw setup.error(mp.node, fmt::format("line {}: IK coordinate task '{}' names a coordinate the model does not "
-                                               "have", t.line, t.name));
-      if (model.coordinates[ic].locked) continue;
-      IKCoordinateTask ct;
-      ct.coordinate = ic;
-      ct.weight = t.weight;
-      if (t.value_type == "default_value") {
-        ct.value = model.coordinates[ic].default_value;
-      } else if (t.value_type == "manual_value") {
-        ct.value = t.value;
-      } else {
-        if (mp.coordinate_file.empty())
-          throw setup.error(mp.node, fmt::format("line {}: IK coordinate task '{}' takes its value from_file but the "
-                                                 "MarkerPlacer names no coordinate_file", t.line, t.name));
-        if (!have_coord_file) {
-          coord_file = read_sto(mp.coordinate_file);
-          have_coord_file = true;
-        }
-        ct.value = coordinate_reference(model, coord_file, ic, Eigen::VectorXd::Constant(1, t0))[0];
+    // one frame: a from_file reference is its value at the static pose's time
+    std::vector<IKCoordinateTask> ctasks =
+        ik_coordinate_tasks(model, mp.tasks, setup.path(), mp.coordinate_file, Eigen::VectorXd::Constant(1, t0));
+    for (auto& ct : ctasks)
+      if (ct.values.size() == 1) {
+        ct.value = ct.values[0];
+        ct.values.resize(0);
       }
-      if (ct.weight > 0) ctasks.push_back(ct);
-    }
 
     // targets in model marker order
     const Eigen::Index n3 = 3 * static_cast<Eigen::Index>(model.markers.size());

@@ -166,23 +166,11 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
 
   // coordinates in model units; a coordinate the file lacks keeps its default
   const Table file = read_sto(s.coordinates_file);
-  Table coords;
-  coords.file = file.file;
-  coords.time = file.time;
-  coords.data.resize(file.rows(), 0);
-  std::vector<int> model_of_col;
-  for (int i = 0; i < model.nq(); ++i) {
-    const int col = file.find(model.coordinates[i].name, "value");
-    if (col < 0) {
-      ctx.warn(fmt::format("{}: no column for coordinate '{}'; its default value {} is used", s.coordinates_file,
-                           model.coordinates[i].name, model.coordinates[i].default_value));
-      continue;
-    }
-    coords.add_column(model.coordinates[i].name, file.data.col(col) * to_model_units(model, i, file.in_degrees));
-    model_of_col.push_back(i);
-  }
-  if (model_of_col.empty())
-    throw InputError(s.coordinates_file, 0, "the coordinates file has no column for any coordinate of " + model.file);
+  std::vector<int> model_of_col, missing;
+  const Table coords = coordinates_in_model_units(model, file, model_of_col, missing);
+  for (int i : missing)
+    ctx.warn(fmt::format("{}: no column for coordinate '{}'; its default value {} is used", s.coordinates_file,
+                         model.coordinates[i].name, model.coordinates[i].default_value));
 
   CoordinateFilterOptions fo;
   fo.lowpass_cutoff_hz = s.lowpass_cutoff;
@@ -238,12 +226,9 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
   const auto t0 = std::chrono::steady_clock::now();
   for (Eigen::Index f = 0; f < nf; ++f) {
     const Eigen::VectorXd qi = q.row(f).transpose(), qdi = qd.row(f).transpose(), qddi = qdd.row(f).transpose();
-    std::fill(fext.begin(), fext.end(), Vec6::Zero());
     if (!loads.empty()) {
       forward_kinematics(model, ws, qi);
-      for (const auto& L : loads)
-        fext[L.body] += spatial_force_on_body(ws, L.body, L.force.row(f).transpose(), L.point.row(f).transpose(),
-                                              L.torque.row(f).transpose());
+      external_forces_at(model, ws, loads, f, fext);
     }
     build_static_optimization_frame(so, ws, qi, qdi, qddi, loads.empty() ? nullptr : &fext, frame);
     const StaticOptimizationFrameResult r = solver.solve(frame.problem, x_prev);

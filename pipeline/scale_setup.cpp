@@ -4,17 +4,6 @@ namespace cohort {
 
 namespace {
 
-bool unassigned(const std::string& s) { return s.empty() || s == "Unassigned" || s == "unassigned"; }
-
-std::vector<pugi::xml_node> objects(const pugi::xml_node& set) {
-  std::vector<pugi::xml_node> out;
-  if (!set) return out;
-  pugi::xml_node holder = set.child("objects");
-  if (!holder) holder = set;
-  for (pugi::xml_node c = holder.first_child(); c; c = c.next_sibling())
-    if (c.type() == pugi::node_element && std::string(c.name()) != "groups") out.push_back(c);
-  return out;
-}
 
 std::optional<std::pair<double, double>> range_of(const SetupFile& s, const pugi::xml_node& n) {
   const pugi::xml_node r = n.child("time_range");
@@ -28,7 +17,7 @@ std::optional<std::pair<double, double>> range_of(const SetupFile& s, const pugi
 
 std::string text(const pugi::xml_node& n, const char* child) {
   const std::string t = xml::child_text(n, child);
-  return unassigned(t) ? "" : t;
+  return is_unassigned(t) ? "" : t;
 }
 
 }  // namespace
@@ -49,20 +38,20 @@ ScaleToolSetup read_scale_tool_setup(const SetupFile& s) {
     ms.node = m;
     ms.apply = xml::boolean(doc, m, "apply", true);
     ms.scaling_order = xml::split_ws(xml::child_text(m, "scaling_order"));
-    for (const auto& e : objects(xml::find_child(m, "MeasurementSet"))) {
+    for (const auto& e : xml::set_objects(xml::find_child(m, "MeasurementSet"))) {
       if (std::string(e.name()) != "Measurement")
         throw doc.error(e, std::string("unknown element <") + e.name() + "> in <MeasurementSet>");
       MeasurementSpec spec;
       spec.name = e.attribute("name").value();
       spec.node = e;
       spec.apply = xml::boolean(doc, e, "apply", true);
-      for (const auto& p : objects(xml::find_child(e, "MarkerPairSet"))) {
+      for (const auto& p : xml::set_objects(xml::find_child(e, "MarkerPairSet"))) {
         const auto names = xml::split_ws(xml::child_text(p, "markers"));
         if (names.size() != 2)
           throw doc.error(p, "a MarkerPair needs two marker names, found " + std::to_string(names.size()));
         spec.pairs.emplace_back(names[0], names[1]);
       }
-      for (const auto& b : objects(xml::find_child(e, "BodyScaleSet"))) {
+      for (const auto& b : xml::set_objects(xml::find_child(e, "BodyScaleSet"))) {
         std::array<bool, 3> axes{false, false, false};
         for (const auto& a : xml::split_ws(xml::child_text(b, "axes"))) {
           if (a == "X" || a == "x") axes[0] = true;
@@ -74,7 +63,7 @@ ScaleToolSetup read_scale_tool_setup(const SetupFile& s) {
       }
       ms.measurements.push_back(std::move(spec));
     }
-    for (const auto& e : objects(xml::find_child(m, "ScaleSet"))) {
+    for (const auto& e : xml::set_objects(xml::find_child(m, "ScaleSet"))) {
       Scale sc;
       sc.segment = xml::child_text(e, "segment");
       const auto v = xml::numbers(doc, e.child("scales"));

@@ -13,7 +13,6 @@ std::string normalize_tool(const std::string& tag) {
   return tag;
 }
 
-bool unassigned(const std::string& s) { return s.empty() || s == "Unassigned" || s == "unassigned"; }
 
 std::string slashes(std::string s) {
   for (auto& c : s)
@@ -22,6 +21,8 @@ std::string slashes(std::string s) {
 }
 
 }  // namespace
+
+bool is_unassigned(const std::string& s) { return s.empty() || s == "Unassigned" || s == "unassigned"; }
 
 SetupFile::SetupFile(const std::string& path) : path_(path) {
   doc_ = std::make_shared<xml::Document>(path);
@@ -46,7 +47,7 @@ std::string SetupFile::folder() const {
 }
 
 std::string SetupFile::resolve(const std::string& relative) const {
-  if (unassigned(relative)) return "";
+  if (is_unassigned(relative)) return "";
   const fs::path r(slashes(relative));
   if (r.is_absolute()) return r.lexically_normal().string();
   return (fs::path(folder()) / r).lexically_normal().string();
@@ -54,7 +55,7 @@ std::string SetupFile::resolve(const std::string& relative) const {
 
 std::string SetupFile::text(const char* property) const {
   const std::string t = xml::child_text(node_, property);
-  return unassigned(t) ? "" : t;
+  return is_unassigned(t) ? "" : t;
 }
 
 std::string SetupFile::file(const char* property) const { return resolve(text(property)); }
@@ -87,7 +88,7 @@ std::vector<IKTaskSpec> read_ik_tasks(const SetupFile& setup, const pugi::xml_no
   const xml::Document* doc = &setup.doc();
   std::unique_ptr<xml::Document> external;
   pugi::xml_node set = holder;
-  if (const auto f = holder.attribute("file"); f && !unassigned(f.value())) {
+  if (const auto f = holder.attribute("file"); f && !is_unassigned(f.value())) {
     const std::string path = setup.resolve(f.value());
     if (!fs::exists(path)) throw setup.error(holder, "the task set file '" + path + "' does not exist");
     external = std::make_unique<xml::Document>(path);

@@ -14,6 +14,9 @@
 
 namespace cohort {
 
+/// OpenSim's "no file": empty or "Unassigned".
+bool is_unassigned(const std::string& s);
+
 /// A setup file: its parsed document, the tool element, and path resolution.
 class SetupFile {
  public:

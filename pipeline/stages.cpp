@@ -68,37 +68,8 @@ IkStageOutput run_ik_stage(const IkStageInput& in, const WarningSink& warn) {
     throw InputError(trc.file, 0, "no marker of the data corresponds to a marker of the model " + model.file);
   if (tasks.size() < 4) warn(fmt::format("IK tracks only {} markers", tasks.size()));
 
-  // coordinate tasks
-  std::vector<IKCoordinateTask> ctasks;
-  Table coord_file;
-  bool have_coord_file = false;
-  for (const auto& t : in.tasks) {
-    if (t.marker || !t.apply) continue;
-    const int ic = model.coordinate_index(t.name);
-    if (ic < 0)
-      throw InputError(in.task_source, t.line,
-                       fmt::format("IK coordinate task '{}' names a coordinate the model does not have", t.name));
-    if (model.coordinates[ic].locked) continue;  // held at its default anyway
-    IKCoordinateTask ct;
-    ct.coordinate = ic;
-    ct.weight = t.weight;
-    if (t.value_type == "default_value") {
-      ct.value = model.coordinates[ic].default_value;
-    } else if (t.value_type == "manual_value") {
-      ct.value = t.value;
-    } else {
-      if (in.coordinate_file.empty())
-        throw InputError(in.task_source, t.line,
-                         fmt::format("IK coordinate task '{}' takes its value from_file, but no coordinate_file is given",
-                                     t.name));
-      if (!have_coord_file) {
-        coord_file = read_sto(in.coordinate_file);
-        have_coord_file = true;
-      }
-      ct.values = coordinate_reference(model, coord_file, ic, trc.time.segment(i0, frames));
-    }
-    if (ct.weight > 0) ctasks.push_back(ct);
-  }
+  const std::vector<IKCoordinateTask> ctasks =
+      ik_coordinate_tasks(model, in.tasks, in.task_source, in.coordinate_file, trc.time.segment(i0, frames));
   if (const std::string e = in.options.validate(); !e.empty()) throw InputError(in.task_source, 0, e);
 
   Eigen::MatrixXd xyz = Eigen::MatrixXd::Constant(frames, 3 * model.markers.size(), std::nan(""));
@@ -147,6 +118,41 @@ IkStageOutput run_ik_stage(const IkStageInput& in, const WarningSink& warn) {
   return out;
 }
 
+std::vector<IKCoordinateTask> ik_coordinate_tasks(const Model& model, const std::vector<IKTaskSpec>& tasks,
+                                                  const std::string& source, const std::string& coordinate_file,
+                                                  const Eigen::VectorXd& times) {
+  std::vector<IKCoordinateTask> ctasks;
+  Table coord_file;
+  bool have_coord_file = false;
+  for (const auto& t : tasks) {
+    if (t.marker || !t.apply) continue;
+    const int ic = model.coordinate_index(t.name);
+    if (ic < 0)
+      throw InputError(source, t.line, fmt::format("IK coordinate task '{}' names a coordinate the model does not have", t.name));
+    if (model.coordinates[ic].locked) continue;  // held at its default anyway
+    IKCoordinateTask ct;
+    ct.coordinate = ic;
+    ct.weight = t.weight;
+    if (t.value_type == "default_value") {
+      ct.value = model.coordinates[ic].default_value;
+    } else if (t.value_type == "manual_value") {
+      ct.value = t.value;
+    } else {
+      if (coordinate_file.empty())
+        throw InputError(source, t.line,
+                         fmt::format("IK coordinate task '{}' takes its value from_file, but no coordinate_file is given",
+                                     t.name));
+      if (!have_coord_file) {
+        coord_file = read_sto(coordinate_file);
+        have_coord_file = true;
+      }
+      ct.values = coordinate_reference(model, coord_file, ic, times);
+    }
+    if (ct.weight > 0) ctasks.push_back(ct);
+  }
+  return ctasks;
+}
+
 // ---- inverse dynamics ------------------------------------------------------------------------
 
 IdStageOutput run_id_stage(const IdStageInput& in, const WarningSink& warn) {
@@ -168,23 +174,11 @@ IdStageOutput run_id_stage(const IdStageInput& in, const WarningSink& warn) {
   }
 
   // coordinates in model units; a coordinate the file lacks keeps its default (as OpenSim)
-  Table coords;
-  coords.file = file.file;
-  coords.time = file.time;
-  coords.data.resize(file.rows(), 0);
-  std::vector<int> model_of_col;
-  for (int i = 0; i < model.nq(); ++i) {
-    const int col = file.find(model.coordinates[i].name, "value");
-    if (col < 0) {
-      warn(fmt::format("{}: the coordinates have no column for coordinate '{}'; its default value {} is used", file.file,
-                       model.coordinates[i].name, model.coordinates[i].default_value));
-      continue;
-    }
-    coords.add_column(model.coordinates[i].name, file.data.col(col) * to_model_units(model, i, file.in_degrees));
-    model_of_col.push_back(i);
-  }
-  if (model_of_col.empty())
-    throw InputError(file.file, 0, "the coordinates have no column for any coordinate of " + model.file);
+  std::vector<int> model_of_col, missing;
+  const Table coords = coordinates_in_model_units(model, file, model_of_col, missing);
+  for (int i : missing)
+    warn(fmt::format("{}: the coordinates have no column for coordinate '{}'; its default value {} is used", file.file,
+                     model.coordinates[i].name, model.coordinates[i].default_value));
   if (in.time_range && (in.time_range->first > file.time[file.rows() - 1] || in.time_range->second < file.time[0]))
     throw InputError(file.file, 0,
                      fmt::format("the time range {} to {} s lies outside the coordinates ({} to {} s)",

@@ -42,6 +42,13 @@ struct IkStageOutput {
 
 IkStageOutput run_ik_stage(const IkStageInput& in, const WarningSink& warn);
 
+/// The applied IKCoordinateTasks of a task set as solver tasks (OpenSim's value types:
+/// default_value, manual_value, or from_file — the coordinate file splined at `times`); locked
+/// coordinates and zero weights left out. InputError naming `source` and the task's line.
+std::vector<IKCoordinateTask> ik_coordinate_tasks(const Model& model, const std::vector<IKTaskSpec>& tasks,
+                                                  const std::string& source, const std::string& coordinate_file,
+                                                  const Eigen::VectorXd& times);
+
 struct IdStageInput {
   const Model* model = nullptr;
   const Table* coordinates = nullptr;  ///< a motion as read from file (degrees as its header says)

@@ -96,6 +96,28 @@ double to_model_units(const Model& model, int coordinate, bool file_in_degrees) 
   return file_in_degrees && model.coordinates[coordinate].motion == MotionType::Rotational ? M_PI / 180.0 : 1.0;
 }
 
+Table coordinates_in_model_units(const Model& model, const Table& file, std::vector<int>& columns,
+                                 std::vector<int>& missing) {
+  Table coords;
+  coords.file = file.file;
+  coords.time = file.time;
+  coords.data.resize(file.rows(), 0);
+  columns.clear();
+  missing.clear();
+  for (int i = 0; i < model.nq(); ++i) {
+    const int col = file.find(model.coordinates[i].name, "value");
+    if (col < 0) {
+      missing.push_back(i);
+      continue;
+    }
+    coords.add_column(model.coordinates[i].name, file.data.col(col) * to_model_units(model, i, file.in_degrees));
+    columns.push_back(i);
+  }
+  if (columns.empty())
+    throw InputError(file.file, 0, "the coordinates have no column for any coordinate of " + model.file);
+  return coords;
+}
+
 Eigen::VectorXd coordinate_reference(const Model& model, const Table& file, int coordinate,
                                      const Eigen::VectorXd& times) {
   const std::string& name = model.coordinates[coordinate].name;

@@ -44,6 +44,12 @@ Eigen::VectorXd coordinate_reference(const Model& model, const Table& file, int 
 /// a file in degrees, else 1).
 double to_model_units(const Model& model, int coordinate, bool file_in_degrees);
 
+/// The coordinates of a motion in model units: one column per model coordinate the file has
+/// (rotational ones converted when the file is in degrees); `columns[k]` is the model coordinate
+/// of column k, `missing` the coordinates the file lacks. InputError when it has none.
+Table coordinates_in_model_units(const Model& model, const Table& file, std::vector<int>& columns,
+                                 std::vector<int>& missing);
+
 /// `cohort run-tool` for InverseDynamicsTool setups (pipeline/run_id.cpp).
 RunToolReport run_inverse_dynamics_tool(const SetupFile& setup, const RunToolOptions& options);
 

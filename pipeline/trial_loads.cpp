@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include <cctype>
+
 #include "model/error.hpp"
 #include "model/function.hpp"
 #include "model/kinematics.hpp"
@@ -30,6 +32,34 @@ FunctionPtr column_function(const Table& data, int col) {
 }
 
 }  // namespace
+
+namespace {
+
+std::string lower(std::string s) {
+  for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+}  // namespace
+
+std::vector<bool> forces_excluded(const Model& model, const std::vector<std::string>& exclude,
+                                  std::vector<std::string>* warnings) {
+  std::vector<bool> off(model.forces.size(), false);
+  for (const auto& e : exclude) {
+    const std::string k = lower(e);
+    bool matched = false;
+    for (std::size_t i = 0; i < model.forces.size(); ++i) {
+      const Force& f = model.forces[i];
+      const bool hit = k == "all" || (k == "actuators" && f.category != Force::Category::Passive) ||
+                       (k == "muscles" && f.category == Force::Category::Muscle) || f.name == e;
+      if (hit) off[i] = true;
+      matched = matched || hit;
+    }
+    if (!matched && k != "all" && k != "actuators" && k != "muscles" && warnings)
+      warnings->push_back("forces_to_exclude names '" + e + "', which is no force or group of the model");
+  }
+  return off;
+}
 
 std::vector<ExternalLoadSeries> external_load_series(const Model& model, const ExternalLoads& loads,
                                                      const Eigen::VectorXd& times, const Eigen::MatrixXd& q) {

@@ -27,17 +27,22 @@ InverseDynamicsResult solve_inverse_dynamics(const Model& model, const Eigen::Ma
       continue;
     }
     // poses first, to carry the loads into the body frames
-    std::fill(fext.begin(), fext.end(), Vec6::Zero());
     if (!loads.empty()) {
       forward_kinematics(model, ws, qi);
-      for (const auto& L : loads)
-        fext[L.body] += spatial_force_on_body(ws, L.body, L.force.row(f).transpose(), L.point.row(f).transpose(),
-                                              L.torque.row(f).transpose());
+      external_forces_at(model, ws, loads, f, fext);
     }
     res.tau.row(f) = rnea(model, ws, qi, qdi, qddi, loads.empty() ? nullptr : &fext).transpose();
   }
   res.solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return res;
+}
+
+void external_forces_at(const Model& model, const Workspace& ws, const std::vector<ExternalLoadSeries>& loads,
+                        Eigen::Index frame, std::vector<Vec6>& fext) {
+  fext.assign(model.nbodies(), Vec6::Zero());
+  for (const auto& L : loads)
+    fext[L.body] += spatial_force_on_body(ws, L.body, L.force.row(frame).transpose(), L.point.row(frame).transpose(),
+                                          L.torque.row(frame).transpose());
 }
 
 std::string generalized_force_label(const Model& model, int coordinate) {

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "model/model.hpp"
+#include "model/workspace.hpp"
 
 namespace cohort {
 
@@ -33,6 +34,11 @@ struct InverseDynamicsResult {
 InverseDynamicsResult solve_inverse_dynamics(const Model& model, const Eigen::MatrixXd& q,
                                              const Eigen::MatrixXd& qd, const Eigen::MatrixXd& qdd,
                                              const std::vector<ExternalLoadSeries>& loads);
+
+/// The loads of frame `frame` as spatial forces on the bodies (body frame, about the origin);
+/// `ws` holds the poses of that frame. `fext` is resized to the bodies and overwritten.
+void external_forces_at(const Model& model, const Workspace& ws, const std::vector<ExternalLoadSeries>& loads,
+                        Eigen::Index frame, std::vector<Vec6>& fext);
 
 /// OpenSim's name of a coordinate's generalized force column: `<name>_moment` for rotational
 /// coordinates, `<name>_force` for translational ones (coupled: by the joint axis it drives).

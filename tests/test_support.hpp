@@ -4,6 +4,9 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
+
+#include "solvers/table.hpp"
 
 namespace cohort::test {
 
@@ -15,6 +18,20 @@ std::filesystem::path reference46_dir();
 bool have_reference();
 /// A fresh temporary folder, removed at exit.
 std::filesystem::path temp_dir(const std::string& tag);
+/// A file's bytes ("" when it cannot be read).
+std::string slurp(const std::filesystem::path& p);
+/// Runs a shell command; its exit code (-1 when it did not exit).
+int shell(const std::string& cmd);
+
+/// One column of OpenSim's CHECK_STORAGE_AGAINST_STANDARD: the standard splined (cubic,
+/// interpolating), evaluated at the result's times within the common range, and
+/// sqrt(Σd²/(N−1)) in the files' units.
+struct ColumnRms {
+  std::string label;
+  double rms = 0, range = 0;  ///< range: the standard column's peak to peak
+  int n = 0;
+};
+std::vector<ColumnRms> compare_columns(const cohort::Table& result, const cohort::Table& standard);
 
 }  // namespace cohort::test
 

@@ -24,17 +24,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using test::slurp;
 
-int sh(const std::string& cmd) {
-  const int rc = std::system(cmd.c_str());
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-}
+int sh(const std::string& cmd) { return test::shell(cmd); }
 
 std::string cohort_cmd(const std::string& args, const fs::path& log) {
   return std::string(COHORT_BINARY) + " " + args + " > " + log.string() + " 2>&1";

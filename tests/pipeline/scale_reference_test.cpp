@@ -70,12 +70,7 @@ std::map<std::string, RefScale> read_scale_set(const fs::path& path) {
   return out;
 }
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+using test::slurp;
 
 void replace_all(std::string& s, const std::string& a, const std::string& b) {
   for (std::size_t k = s.find(a); k != std::string::npos; k = s.find(a, k + b.size())) s.replace(k, a.size(), b);

@@ -16,17 +16,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using test::slurp;
 
-int sh(const std::string& cmd) {
-  const int rc = std::system(cmd.c_str());
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-}
+int sh(const std::string& cmd) { return test::shell(cmd); }
 
 std::string cohort(const std::string& args, const fs::path& log) {
   return std::string(COHORT_BINARY) + " " + args + " > " + log.string() + " 2>&1";
@@ -82,7 +74,8 @@ TEST(Shards, ThreeShardsMergedEqualOneRun) {
   for (int i = 0; i < 3; ++i) {
     ASSERT_EQ(sh(cohort("run " + m3.string() + " --shard " + std::to_string(i) + "/3", three / "log.txt")), 0)
         << slurp(three / "log.txt");
-    const fs::path s = db.string() + ".shard-" + std::to_string(i) + "-of-3";
+    fs::path s = db;
+    s += ".shard-" + std::to_string(i) + "-of-3";
     ASSERT_TRUE(fs::exists(s));
     shards += " " + s.string();
     total += std::stoi(rows(s).empty() ? "0" : "1");

@@ -34,30 +34,12 @@ struct Rms {
 
 Rms compare(const Table& result, const Table& standard) {
   Rms out;
-  const double t0 = std::max(result.time[0], standard.time[0]);
-  const double t1 = std::min(result.time[result.rows() - 1], standard.time[standard.rows() - 1]);
-  std::vector<double> x(standard.time.data(), standard.time.data() + standard.rows());
-  for (int c = 0; c < standard.cols(); ++c) {
-    const int rc = result.column(standard.labels[c]);
-    if (rc < 0) continue;
-    std::vector<double> y(standard.rows());
-    for (Eigen::Index r = 0; r < standard.rows(); ++r) y[r] = standard.data(r, c);
-    const FunctionPtr f = make_gcv_spline(2, x, y, 0.0);
-    double s = 0;
-    int n = 0;
-    for (Eigen::Index r = 0; r < result.rows(); ++r) {
-      const double t = result.time[r];
-      if (t < t0 - 1e-9 || t > t1 + 1e-9) continue;
-      const double d = result.data(r, rc) - f->value(t);
-      s += d * d;
-      ++n;
-    }
-    const double rms = std::sqrt(s / std::max(n - 1, 1));
-    if (std::getenv("COHORT_TEST_LOG")) std::cerr << "  " << standard.labels[c] << " rms " << rms << "\n";
+  for (const auto& c : test::compare_columns(result, standard)) {
+    if (std::getenv("COHORT_TEST_LOG")) std::cerr << "  " << c.label << " rms " << c.rms << "\n";
     ++out.columns;
-    if (rms > out.rms) {
-      out.rms = rms;
-      out.worst = standard.labels[c];
+    if (c.rms > out.rms) {
+      out.rms = c.rms;
+      out.worst = c.label;
     }
   }
   return out;
