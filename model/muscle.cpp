@@ -1,6 +1,7 @@
 // Muscle curves and rigid-tendon forces, passive elements and actuators. See muscle.hpp.
 #include "model/muscle.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -199,10 +200,14 @@ MuscleModel muscle_model(const Force& f, MuscleKind kind) {
       m.fv_linear_extrap_threshold = prop("fv_linear_extrap_threshold", 0.95);
       m.maximum_pennation_angle = prop("maximum_pennation_angle", default_max_penn);
       m.minimum_activation = prop("minimum_activation", 0.01);
+      m.activation_time_constant = prop("activation_time_constant", 0.015);
+      m.deactivation_time_constant = prop("deactivation_time_constant", 0.050);
       break;
     case MuscleKind::Millard2012: {
       m.maximum_pennation_angle = prop("maximum_pennation_angle", default_max_penn);
       m.minimum_activation = prop("minimum_activation", 0.01);
+      m.activation_time_constant = prop("activation_time_constant", 0.01);
+      m.deactivation_time_constant = prop("deactivation_time_constant", 0.04);
       const std::string a = "ActiveForceLengthCurve/", v = "ForceVelocityCurve/";
       m.active_force_length = make_fiber_active_force_length_curve(
           prop(a + "min_norm_active_fiber_length", 0.47 - 0.0259), prop(a + "transition_norm_fiber_length", 0.73), 1.0,
@@ -217,6 +222,9 @@ MuscleModel muscle_model(const Force& f, MuscleKind kind) {
     }
     case MuscleKind::DeGrooteFregly2016:
       m.maximum_pennation_angle = default_max_penn;
+      m.minimum_activation = 0;
+      m.activation_time_constant = prop("activation_time_constant", 0.015);
+      m.deactivation_time_constant = prop("deactivation_time_constant", 0.060);
       break;
   }
   // MuscleFixedWidthPennationModel::extendFinalizeFromProperties
@@ -284,6 +292,18 @@ void thelen_dlceN(const MuscleModel& m, double a, double fal, double Fm, double&
 }
 
 }  // namespace
+
+double activation_rate(const MuscleModel& m, double u, double a) {
+  a = std::clamp(a, m.minimum_activation, 1.0);
+  const double tau = u > a ? m.activation_time_constant * (0.5 + 1.5 * a)
+                           : m.deactivation_time_constant / (0.5 + 1.5 * a);
+  return (u - a) / tau;
+}
+
+double passive_force_multiplier(const MuscleModel& m, double l) {
+  if (m.kind != MuscleKind::Thelen2003 || l <= 1.0) return 0;
+  return (std::exp(m.kshape_passive * (l - 1) / m.fmax_muscle_strain) - 1) / (std::exp(m.kshape_passive) - 1);
+}
 
 double thelen_fv_inverse(const MuscleModel& m, double a, double fal, double dlceN) {
   double ferr = 1;
@@ -418,6 +438,116 @@ void actuator_generalized_force(const Model& model, const Workspace& ws, const F
     tau = f.optimal_force * ((JA - JB).transpose() * axis);
     return;
   }
+}
+
+}  // namespace cohort
+
+// ---- Thelen2003Muscle with an elastic tendon ------------------------------------------------
+
+namespace cohort {
+
+namespace {
+
+// Thelen2003Muscle::calcfse's toe strain and linear stiffness (exact forms of the paper's
+// rounded 0.609 ε0 and 1.712/ε0)
+void thelen_tendon_constants(const MuscleModel& m, double& e_toe, double& k_lin) {
+  const double e0 = m.fmax_tendon_strain, t1 = std::exp(3.0);
+  e_toe = (99.0 * e0 * t1) / (166.0 * t1 - 67.0);
+  k_lin = (67.0 / 100.0) / (e0 - e_toe);
+}
+
+}  // namespace
+
+double thelen_tendon_force_multiplier(const MuscleModel& m, double tlN) {
+  double e_toe, k_lin;
+  thelen_tendon_constants(m, e_toe, k_lin);
+  const double x = tlN - 1, k_toe = 3.0, f_toe = 0.33;
+  if (x > e_toe) return k_lin * (x - e_toe) + f_toe;
+  if (x > 0) return (f_toe / (std::exp(k_toe) - 1.0)) * (std::exp(k_toe * x / e_toe) - 1.0);
+  return 0;
+}
+
+double thelen_tendon_force_multiplier_slope(const MuscleModel& m, double tlN) {
+  double e_toe, k_lin;
+  thelen_tendon_constants(m, e_toe, k_lin);
+  const double x = tlN - 1, k_toe = 3.0, f_toe = 0.33;
+  if (x > e_toe) return k_lin;
+  if (x > 0) return (f_toe / (std::exp(k_toe) - 1.0)) * (k_toe / e_toe) * std::exp(k_toe * x / e_toe);
+  return 0;
+}
+
+double thelen_active_force_length(const MuscleModel& m, double lceN) {
+  const double x = lceN - 1;
+  return std::exp(-x * x / m.kshape_active);
+}
+
+double thelen_norm_fiber_velocity(const MuscleModel& m, double a, double fal, double afalfv) {
+  double d, dd;
+  thelen_dlceN(m, a, fal, afalfv, d, dd);
+  return d;
+}
+
+ElasticTendonFiber thelen_elastic_tendon_fiber(const MuscleModel& m, double lmt, double activation, double lce_state) {
+  ElasticTendonFiber r;
+  const double a = std::clamp(activation, m.minimum_activation, 1.0);
+  const double lopt = m.optimal_fiber_length;
+  r.fiber_length = std::max(m.minimum_fiber_length, lce_state);
+  r.pennation = pennation_angle(m, r.fiber_length);
+  const double cosphi = std::cos(r.pennation);
+  r.tendon_length = lmt - r.fiber_length * cosphi;
+  r.norm_fiber_length = r.fiber_length / lopt;
+  r.norm_tendon_length = r.tendon_length / m.tendon_slack_length;
+  r.active_force_length = thelen_active_force_length(m, r.norm_fiber_length);
+  r.passive_force_length = passive_force_multiplier(m, r.norm_fiber_length);
+  r.tendon_force_multiplier = thelen_tendon_force_multiplier(m, r.norm_tendon_length);
+  const double afalfv = r.tendon_force_multiplier / cosphi - r.passive_force_length;
+  r.force_velocity = afalfv / (a * r.active_force_length);
+  r.norm_fiber_velocity = thelen_norm_fiber_velocity(m, a, r.active_force_length, afalfv);
+  r.fiber_velocity = r.norm_fiber_velocity * m.max_contraction_velocity * lopt;
+  if (lce_state <= m.minimum_fiber_length && r.norm_fiber_velocity <= 0) {
+    r.clamped = true;
+    r.fiber_velocity = r.norm_fiber_velocity = 0;
+    r.force_velocity = 1;
+  }
+  r.tendon_force = r.tendon_force_multiplier * m.max_isometric_force;
+  return r;
+}
+
+double thelen_equilibrium_fiber_length(const MuscleModel& m, double lmt, double activation, double* residual) {
+  const double a = std::clamp(activation, m.minimum_activation, 1.0);
+  // normalized force imbalance: fiber along the tendon minus tendon
+  auto imbalance = [&](double l) {
+    const double phi = pennation_angle(m, l), c = std::cos(phi);
+    const double lN = l / m.optimal_fiber_length;
+    const double fiber = (a * thelen_active_force_length(m, lN) + passive_force_multiplier(m, lN)) * c;
+    return fiber - thelen_tendon_force_multiplier(m, (lmt - l * c) / m.tendon_slack_length);
+  };
+  double lo = m.minimum_fiber_length;
+  double hi = std::max(lo, fixed_width_fiber_length(m, lmt));  // the tendon at its slack length
+  double r_lo = imbalance(lo);
+  if (r_lo >= 0 || hi <= lo) {
+    if (residual) *residual = r_lo;
+    return lo;
+  }
+  // the imbalance rises from < 0 (minimum length) to >= 0 (slack tendon): bisection with
+  // secant steps where they stay inside the bracket
+  double r_hi = imbalance(hi), l = hi, r = r_hi;
+  for (int k = 0; k < 200 && hi - lo > 1e-15 * std::max(1.0, hi); ++k) {
+    double trial = lo - r_lo * (hi - lo) / (r_hi - r_lo);
+    if (!(trial > lo && trial < hi) || k % 3 == 2) trial = 0.5 * (lo + hi);
+    l = trial;
+    r = imbalance(l);
+    if (r == 0) break;
+    if (r < 0) {
+      lo = l;
+      r_lo = r;
+    } else {
+      hi = l;
+      r_hi = r;
+    }
+  }
+  if (residual) *residual = r;
+  return l;
 }
 
 }  // namespace cohort

@@ -64,6 +64,9 @@ struct MuscleModel {
   // Thelen2003Muscle
   double kshape_active = 0.45, kshape_passive = 5.0, fmax_muscle_strain = 0.6, fmax_tendon_strain = 0.04;
   double af = 0.25, flen = 1.4, fv_linear_extrap_threshold = 0.95, minimum_activation = 0.01;
+  // first-order activation dynamics (Thelen2003Muscle, MuscleFirstOrderActivationDynamicModel;
+  // Millard2012: 0.01 / 0.04; DeGrooteFregly2016: 0.015 / 0.06)
+  double activation_time_constant = 0.015, deactivation_time_constant = 0.050;
   // Millard2012EquilibriumMuscle
   SmoothSegmentedCurve active_force_length, force_velocity;
 };
@@ -85,6 +88,17 @@ struct RigidTendonFiber {
 };
 RigidTendonFiber rigid_tendon_fiber(const MuscleModel& m, double mt_length, double mt_speed, double a = 1.0);
 
+/// da/dt of the first-order activation dynamics OpenSim's Thelen2003Muscle and
+/// Millard2012EquilibriumMuscle use (MuscleFirstOrderActivationDynamicModel::calcDerivative):
+/// a clamped to [minimum_activation, 1]; τ = τ_act (0.5 + 1.5 a) when u > a, else
+/// τ_deact / (0.5 + 1.5 a); da/dt = (u − a) / τ.
+double activation_rate(const MuscleModel& m, double excitation, double activation);
+
+/// The passive fiber force multiplier at a normalized fiber length: Thelen2003Muscle::calcfpe,
+/// (exp(k_PE (l̃ − 1)/ε₀) − 1) / (exp(k_PE) − 1) above l̃ = 1, else 0. Thelen muscles only
+/// (0 for the other kinds, whose passive curves are not modelled here).
+double passive_force_multiplier(const MuscleModel& m, double norm_fiber_length);
+
 /// Thelen2003Muscle's force-velocity multiplier by inversion of its dlceN(a, fal, Fm) (calcfvInv).
 double thelen_fv_inverse(const MuscleModel& m, double a, double fal, double dlceN);
 
@@ -101,5 +115,55 @@ void actuator_generalized_force(const Model& model, const Workspace& ws, const F
 
 /// Angular-velocity Jacobian of body b (3 x nq, ground coordinates), from ws.S_G.
 void angular_jacobian(const Model& model, const Workspace& ws, int b, Eigen::Ref<Eigen::MatrixXd> J);
+
+// ---------------------------------------------------------------------------------------------
+// Thelen2003Muscle with an elastic tendon (computed muscle control, forward simulation)
+//
+// State: activation a and fiber length l (m). From OpenSim's Thelen2003Muscle:
+//   calcMuscleLengthInfo: l clamped to the pennation model's minimum, α(l) fixed-width,
+//     tendon length l_T = l_MT − l cos α, f_AL = exp(−(l̃−1)²/K_shapeActive), f_PE (calcfpe);
+//   calcfse: the tendon's toe region (Ftoe/(e^kToe − 1))(e^(kToe ε/εtoe) − 1) for 0 < ε ≤ εtoe,
+//     linear klin(ε − εtoe) + Ftoe beyond, εtoe = 99 ε0 e³/(166 e³ − 67), klin = 0.67/(ε0 − εtoe);
+//   calcFiberVelocityInfo: a f_AL f_V = f_SE/cos α − f_PE, l̇̃ = calcdlceN(a, f_AL, a f_AL f_V),
+//     l̇ = l̇̃ v_max l_opt, clamped to 0 when l sits at its minimum and would shorten;
+//   the muscle's actuation is the tendon force f_SE F_max.
+
+/// Thelen2003Muscle::calcfse at a normalized tendon length l_T / l_Ts.
+double thelen_tendon_force_multiplier(const MuscleModel& m, double norm_tendon_length);
+/// d calcfse / d(normalized tendon length) (calcDfseDtlN).
+double thelen_tendon_force_multiplier_slope(const MuscleModel& m, double norm_tendon_length);
+/// Thelen2003Muscle::calcfal: exp(−(l̃ − 1)² / K_shapeActive).
+double thelen_active_force_length(const MuscleModel& m, double norm_fiber_length);
+/// Thelen2003Muscle::calcdlceN: the normalized fiber velocity at which the fiber develops
+/// a f_AL f_V = `active_force_multiple` (force-velocity inverted, linear extrapolation outside).
+double thelen_norm_fiber_velocity(const MuscleModel& m, double activation, double fal, double active_force_multiple);
+
+/// One elastic-tendon Thelen muscle at a state.
+struct ElasticTendonFiber {
+  double fiber_length = 0;       ///< m, after the minimum-length clamp
+  double pennation = 0;          ///< rad
+  double tendon_length = 0;      ///< m
+  double norm_fiber_length = 0, norm_tendon_length = 0;
+  double active_force_length = 0, passive_force_length = 0, tendon_force_multiplier = 0;
+  double force_velocity = 0;     ///< f_V
+  double fiber_velocity = 0;     ///< m/s, the state's derivative
+  double norm_fiber_velocity = 0;
+  double tendon_force = 0;       ///< N, the actuation
+  bool clamped = false;          ///< fiber at its minimum length and not lengthening
+};
+/// The muscle at musculotendon length `mt_length` (m) with activation `activation` (clamped to
+/// [minimum_activation, 1]) and fiber length state `fiber_length` (m). Thelen muscles only.
+ElasticTendonFiber thelen_elastic_tendon_fiber(const MuscleModel& m, double mt_length, double activation,
+                                               double fiber_length);
+
+/// The fiber length (m) at which the fiber force along the tendon equals the tendon force,
+/// (a f_AL + f_PE) F_max cos α = f_SE F_max, with the fiber isometric (f_V = 1): the static
+/// equilibrium OpenSim's equilibrateMuscles approaches (its initMuscleState also splits the
+/// musculotendon speed between fiber and tendon; CMC then lets the states settle over 0.4 s
+/// of held kinematics, which forgets the difference). Safeguarded Newton on the residual,
+/// bracketed between the minimum fiber length and the length of a slack tendon. Returns the
+/// minimum fiber length when even that leaves the tendon in tension beyond the fiber's force.
+double thelen_equilibrium_fiber_length(const MuscleModel& m, double mt_length, double activation,
+                                       double* residual = nullptr);
 
 }  // namespace cohort

@@ -1,0 +1,238 @@
+// Muscle-driven forward dynamics with CVODE. See forward_dynamics.hpp.
+#include "solvers/forward_dynamics.hpp"
+
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#include <Eigen/Cholesky>
+#include <cmath>
+#include <fmt/format.h>
+
+#include "model/dynamics.hpp"
+#include "model/error.hpp"
+#include "model/geometry_path.hpp"
+#include "solvers/static_optimization.hpp"
+
+namespace cohort {
+
+ForwardDynamicsModel make_forward_dynamics_model(const Model& model) {
+  for (const CoordinateCoupler& c : model.couplers)
+    if (c.enabled)
+      throw InputError(model.file, c.line,
+                       "CoordinateCouplerConstraint '" + c.name + "': forward simulation does not model constraints");
+  for (const PointConstraintSpec& c : model.point_constraints)
+    if (c.enabled)
+      throw InputError(model.file, c.line, "PointConstraint '" + c.name + "': forward simulation does not model constraints");
+  // the same classification of force elements as static optimization
+  const StaticOptimizationModel so = make_static_optimization_model(model, true);
+  ForwardDynamicsModel fd;
+  fd.model = &model;
+  fd.nq = model.nq();
+  for (std::size_t j = 0; j < so.actuators.size(); ++j) {
+    if (so.is_muscle[j]) {
+      fd.muscles.push_back(so.actuators[j]);
+      fd.muscle_models.push_back(so.muscles[j]);
+    } else {
+      fd.actuators.push_back(so.actuators[j]);
+    }
+  }
+  fd.passive = so.passive;
+  for (int i = 0; i < model.nq(); ++i)
+    if (!model.coordinates[i].locked) fd.free_coordinates.push_back(i);
+  return fd;
+}
+
+Eigen::VectorXd forward_dynamics_state(const ForwardDynamicsModel& fd, const Eigen::VectorXd& q,
+                                       const Eigen::VectorXd& qd, double activation) {
+  Eigen::VectorXd y(fd.state_size());
+  y.head(fd.nq) = q;
+  y.segment(fd.nq, fd.nq) = qd;
+  y.tail(fd.muscle_count()).setConstant(activation);
+  return y;
+}
+
+void forward_dynamics_derivative(const ForwardDynamicsModel& fd, Workspace& ws, const Eigen::VectorXd& y,
+                                 const Eigen::VectorXd& u, const std::vector<Vec6>* f_ext, Eigen::VectorXd& ydot,
+                                 MuscleOutputs* out) {
+  const Model& model = *fd.model;
+  const int nq = fd.nq, nm = fd.muscle_count();
+  const Eigen::VectorXd q = y.head(nq), qd = y.segment(nq, nq);
+  ydot.resize(fd.state_size());
+  forward_kinematics(model, ws, q);
+  compute_ground_subspaces(model, ws, q);
+
+  Eigen::VectorXd tau = Eigen::VectorXd::Zero(nq), col(nq);
+  if (out) {
+    out->tendon_force.resize(nm);
+    out->fiber_length.resize(nm);
+    out->activation.resize(nm);
+  }
+  PathState path;
+  for (int m = 0; m < nm; ++m) {
+    const Force& f = model.forces[fd.muscles[m]];
+    const MuscleModel& mm = fd.muscle_models[m];
+    const double a = y[2 * nq + m];
+    compute_path(model, ws, q, f.path, path);
+    path_length_gradient(model, ws, q, f.path, path, col);
+    const RigidTendonFiber fiber = rigid_tendon_fiber(mm, path.length, col.dot(qd), a);
+    const double passive = mm.max_isometric_force *
+                           passive_force_multiplier(mm, fiber.fiber_length / mm.optimal_fiber_length) *
+                           std::cos(fiber.pennation);
+    const double F = fiber.active_force + passive;
+    tau.noalias() -= F * col;
+    ydot[2 * nq + m] = activation_rate(mm, u[m], a);
+    if (out) {
+      out->tendon_force[m] = F;
+      out->fiber_length[m] = fiber.fiber_length;
+      out->activation[m] = std::clamp(a, mm.minimum_activation, 1.0);
+    }
+  }
+  for (std::size_t j = 0; j < fd.actuators.size(); ++j) {
+    actuator_generalized_force(model, ws, model.forces[fd.actuators[j]], col);
+    tau.noalias() += u[nm + static_cast<Eigen::Index>(j)] * col;
+  }
+  for (int p : fd.passive) {
+    const Force& f = model.forces[p];
+    tau[f.coordinate] += coordinate_limit_force(model, f, q[f.coordinate], qd[f.coordinate]);
+  }
+  // M_ff q̈_f = (τ − (C + G − Jᵀ f_ext))_f
+  const Eigen::VectorXd bias = rnea(model, ws, q, qd, Eigen::VectorXd::Zero(nq), f_ext);
+  const Eigen::MatrixXd& M = crba(model, ws, q);
+  const Eigen::Index nf = static_cast<Eigen::Index>(fd.free_coordinates.size());
+  Eigen::MatrixXd Mff(nf, nf);
+  Eigen::VectorXd rhs(nf);
+  for (Eigen::Index r = 0; r < nf; ++r) {
+    rhs[r] = tau[fd.free_coordinates[r]] - bias[fd.free_coordinates[r]];
+    for (Eigen::Index c = 0; c < nf; ++c) Mff(r, c) = M(fd.free_coordinates[r], fd.free_coordinates[c]);
+  }
+  const Eigen::VectorXd qdd_f = Mff.ldlt().solve(rhs);
+  ydot.head(nq) = qd;
+  ydot.segment(nq, nq).setZero();
+  for (Eigen::Index r = 0; r < nf; ++r) ydot[nq + fd.free_coordinates[r]] = qdd_f[r];
+  for (int i = 0; i < nq; ++i)
+    if (model.coordinates[i].locked) ydot[i] = 0;
+}
+
+std::string IntegratorOptions::validate() const {
+  if (!(relative_tolerance > 0)) return fmt::format("relative tolerance must be > 0, not {}", relative_tolerance);
+  if (!(absolute_tolerance > 0)) return fmt::format("absolute tolerance must be > 0, not {}", absolute_tolerance);
+  if (!(max_step >= 0)) return fmt::format("maximum step must be >= 0 (0: none), not {}", max_step);
+  if (!(min_step >= 0)) return fmt::format("minimum step must be >= 0 (0: none), not {}", min_step);
+  if (max_step > 0 && min_step > max_step) return "minimum step exceeds the maximum step";
+  if (max_steps < 1) return fmt::format("maximum number of steps must be >= 1, not {}", max_steps);
+  return {};
+}
+
+struct ForwardIntegrator::Impl {
+  const ForwardDynamicsModel& fd;
+  IntegratorOptions options;
+  Workspace ws;
+  SUNContext ctx = nullptr;
+  N_Vector y = nullptr;
+  SUNMatrix A = nullptr;
+  SUNLinearSolver LS = nullptr;
+  void* cvode = nullptr;
+  double t = 0;
+  Eigen::VectorXd state, u, ydot;
+  std::vector<Vec6> fext;
+  const ControlFunction* controls = nullptr;
+  const LoadFunction* loads = nullptr;
+  std::string error;
+
+  Impl(const ForwardDynamicsModel& f, const IntegratorOptions& o) : fd(f), options(o), ws(*f.model) {}
+  ~Impl() {
+    if (cvode) CVodeFree(&cvode);
+    if (LS) SUNLinSolFree(LS);
+    if (A) SUNMatDestroy(A);
+    if (y) N_VDestroy(y);
+    if (ctx) SUNContext_Free(&ctx);
+  }
+
+  static int rhs(sunrealtype t, N_Vector yv, N_Vector ydotv, void* data) {
+    Impl& self = *static_cast<Impl*>(data);
+    const Eigen::Index n = self.fd.state_size();
+    Eigen::Map<const Eigen::VectorXd> ym(N_VGetArrayPointer(yv), n);
+    self.state = ym;
+    self.u.resize(self.fd.control_size());
+    (*self.controls)(t, self.u);
+    const std::vector<Vec6>* f_ext = nullptr;
+    if (self.loads) {
+      forward_kinematics(*self.fd.model, self.ws, self.state.head(self.fd.nq));
+      self.fext.assign(self.fd.model->bodies.size(), Vec6::Zero());
+      (*self.loads)(t, self.ws, self.fext);
+      f_ext = &self.fext;
+    }
+    forward_dynamics_derivative(self.fd, self.ws, self.state, self.u, f_ext, self.ydot);
+    if (!self.ydot.allFinite()) return 1;  // recoverable: CVODE cuts the step
+    Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(ydotv), n) = self.ydot;
+    return 0;
+  }
+};
+
+ForwardIntegrator::ForwardIntegrator(const ForwardDynamicsModel& fd, const IntegratorOptions& options)
+    : impl_(std::make_unique<Impl>(fd, options)) {
+  if (const std::string e = options.validate(); !e.empty()) throw InputError("integrator options", 0, e);
+  Impl& s = *impl_;
+  const sunindextype n = fd.state_size();
+  if (SUNContext_Create(nullptr, &s.ctx) != 0) throw std::runtime_error("SUNDIALS: cannot create a context");
+  s.y = N_VNew_Serial(n, s.ctx);
+  N_VConst(0.0, s.y);
+  s.cvode = CVodeCreate(CV_BDF, s.ctx);
+  if (!s.y || !s.cvode || CVodeInit(s.cvode, &Impl::rhs, 0.0, s.y) != CV_SUCCESS)
+    throw std::runtime_error("CVODE: initialisation failed");
+  CVodeSetUserData(s.cvode, &s);
+  CVodeSStolerances(s.cvode, options.relative_tolerance, options.absolute_tolerance);
+  s.A = SUNDenseMatrix(n, n, s.ctx);
+  s.LS = SUNLinSol_Dense(s.y, s.A, s.ctx);
+  if (CVodeSetLinearSolver(s.cvode, s.LS, s.A) != CV_SUCCESS) throw std::runtime_error("CVODE: linear solver failed");
+  CVodeSetMaxNumSteps(s.cvode, options.max_steps);
+  if (options.max_step > 0) CVodeSetMaxStep(s.cvode, options.max_step);
+  if (options.min_step > 0) CVodeSetMinStep(s.cvode, options.min_step);
+  // no error text on stderr: failures come back as a Result
+  CVodeSetErrHandlerFn(
+      s.cvode, [](int, const char*, const char*, char* msg, void* data) { static_cast<Impl*>(data)->error = msg; }, &s);
+}
+
+ForwardIntegrator::~ForwardIntegrator() = default;
+
+void ForwardIntegrator::reset(double t0, const Eigen::VectorXd& y0) {
+  Impl& s = *impl_;
+  if (y0.size() != s.fd.state_size())
+    throw InputError(s.fd.model->file, 0, fmt::format("forward simulation: the state has {} values, the model needs {}", y0.size(),
+                                 s.fd.state_size()));
+  Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(s.y), y0.size()) = y0;
+  s.state = y0;
+  s.t = t0;
+  CVodeReInit(s.cvode, t0, s.y);
+}
+
+ForwardIntegrator::Result ForwardIntegrator::advance(double t_end, const ControlFunction& controls,
+                                                     const LoadFunction* loads) {
+  Impl& s = *impl_;
+  Result r;
+  if (t_end <= s.t) return r;
+  s.controls = &controls;
+  s.loads = loads;
+  s.error.clear();
+  long before = 0, after = 0;
+  CVodeGetNumSteps(s.cvode, &before);
+  CVodeSetStopTime(s.cvode, t_end);
+  sunrealtype t = s.t;
+  const int flag = CVode(s.cvode, t_end, s.y, &t, CV_NORMAL);
+  CVodeGetNumSteps(s.cvode, &after);
+  r.steps = after - before;
+  s.t = t;
+  s.state = Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(s.y), s.fd.state_size());
+  if (flag < 0) {
+    r.ok = false;
+    r.message = fmt::format("CVODE stopped at t = {:.6g} s (flag {}){}{}", t, flag, s.error.empty() ? "" : ": ", s.error);
+  }
+  return r;
+}
+
+double ForwardIntegrator::time() const { return impl_->t; }
+const Eigen::VectorXd& ForwardIntegrator::state() const { return impl_->state; }
+
+}  // namespace cohort
