@@ -5,15 +5,54 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <limits>
 #include <sstream>
 
 namespace cohort::xml {
 
+// the text's line starts (for line_of) in one pass
+static void line_starts_of(const char* text, std::size_t size, std::vector<std::ptrdiff_t>& starts) {
+  starts.clear();
+  starts.push_back(0);
+  for (const char* p = text; (p = static_cast<const char*>(std::memchr(p, '\n', size - (p - text)))); ++p)
+    starts.push_back(p - text + 1);
+}
+
+// a syntax error as an InputError at its line
+static void checked(const pugi::xml_parse_result& r, const pugi::xml_document& doc,
+                    const std::vector<std::ptrdiff_t>& starts, const std::string& label) {
+  if (!r) {
+    auto it = std::upper_bound(starts.begin(), starts.end(), r.offset);
+    const int line = static_cast<int>(it - starts.begin());
+    throw InputError(label, line, std::string("malformed XML: ") + r.description());
+  }
+  if (!doc.document_element()) throw InputError(label, 0, "the file holds no XML element");
+}
+
+constexpr unsigned kParseOptions = pugi::parse_default | pugi::parse_ws_pcdata_single;
+
 Document::Document(const std::string& path) : path_(path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path, 0, "cannot open the file for reading");
+  // a regular file: read at once into a buffer that pugixml then parses in place and owns (no
+  // copies of the text; models are a few hundred kB and read at every start)
+  in.seekg(0, std::ios::end);
+  const std::streamoff size = in ? static_cast<std::streamoff>(in.tellg()) : -1;
+  if (size > 0 && in.seekg(0)) {
+    char* buf = static_cast<char*>(pugi::get_memory_allocation_function()(static_cast<std::size_t>(size)));
+    if (!buf) throw InputError(path, 0, "out of memory reading the file");
+    if (!in.read(buf, size)) {
+      pugi::get_memory_deallocation_function()(buf);
+      throw InputError(path, 0, "cannot read the file");
+    }
+    line_starts_of(buf, static_cast<std::size_t>(size), line_starts_);
+    checked(doc_.load_buffer_inplace_own(buf, static_cast<std::size_t>(size), kParseOptions), doc_, line_starts_, path);
+    return;
+  }
+  // anything else (an empty file, a pipe): through a string
+  in.clear();
   std::ostringstream ss;
   ss << in.rdbuf();
   text_ = ss.str();
@@ -29,18 +68,8 @@ Document Document::from_string(const std::string& text, const std::string& label
 }
 
 void Document::parse(const std::string& label) {
-  line_starts_.clear();
-  line_starts_.push_back(0);
-  for (std::size_t i = 0; i < text_.size(); ++i)
-    if (text_[i] == '\n') line_starts_.push_back(static_cast<std::ptrdiff_t>(i + 1));
-  const pugi::xml_parse_result r =
-      doc_.load_buffer(text_.data(), text_.size(), pugi::parse_default | pugi::parse_ws_pcdata_single);
-  if (!r) {
-    auto it = std::upper_bound(line_starts_.begin(), line_starts_.end(), r.offset);
-    const int line = static_cast<int>(it - line_starts_.begin());
-    throw InputError(label, line, std::string("malformed XML: ") + r.description());
-  }
-  if (!doc_.document_element()) throw InputError(label, 0, "the file holds no XML element");
+  line_starts_of(text_.data(), text_.size(), line_starts_);
+  checked(doc_.load_buffer(text_.data(), text_.size(), kParseOptions), doc_, line_starts_, label);
 }
 
 std::string Document::folder() const {
@@ -79,32 +108,45 @@ std::string child_text(const pugi::xml_node& node, const char* name) {
   return trim(node.child(name).text().get());
 }
 
+// the characters std::istream >> skips in the classic locale
+static bool is_ws(char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\v' || c == '\f' || c == '\r'; }
+
 std::vector<std::string> split_ws(const std::string& s) {
   std::vector<std::string> out;
-  std::istringstream in(s);
-  std::string tok;
-  while (in >> tok) out.push_back(tok);
+  const char* p = s.data();
+  const char* const end = p + s.size();
+  while (true) {
+    while (p < end && is_ws(*p)) ++p;
+    if (p == end) break;
+    const char* b = p;
+    while (p < end && !is_ws(*p)) ++p;
+    out.emplace_back(b, p);
+  }
   return out;
 }
 
 bool parse_double(const std::string& token, double& out) {
-  std::string t = token;
-  std::string lower;
-  lower.reserve(t.size());
-  for (char c : t) lower.push_back(static_cast<char>(std::tolower(static_cast<unsigned char>(c))));
-  bool neg = false;
-  std::string body = lower;
-  if (!body.empty() && (body[0] == '-' || body[0] == '+')) {
-    neg = body[0] == '-';
-    body = body.substr(1);
-  }
-  if (body == "inf" || body == "infinity") {
-    out = neg ? -std::numeric_limits<double>::infinity() : std::numeric_limits<double>::infinity();
-    return true;
-  }
-  if (body == "nan" || body == "1.#qnan" || body == "-1.#ind" || body == "1.#ind") {
-    out = std::numeric_limits<double>::quiet_NaN();
-    return true;
+  const std::string& t = token;
+  // OpenSim's special spellings all hold an 'i', an 'n' or a '#': only those need the
+  // case-insensitive comparisons, every other token goes to strtod directly
+  if (t.find_first_of("iInN#") != std::string::npos) {
+    std::string lower;
+    lower.reserve(t.size());
+    for (char c : t) lower.push_back(static_cast<char>(std::tolower(static_cast<unsigned char>(c))));
+    bool neg = false;
+    std::string body = lower;
+    if (!body.empty() && (body[0] == '-' || body[0] == '+')) {
+      neg = body[0] == '-';
+      body = body.substr(1);
+    }
+    if (body == "inf" || body == "infinity") {
+      out = neg ? -std::numeric_limits<double>::infinity() : std::numeric_limits<double>::infinity();
+      return true;
+    }
+    if (body == "nan" || body == "1.#qnan" || body == "-1.#ind" || body == "1.#ind") {
+      out = std::numeric_limits<double>::quiet_NaN();
+      return true;
+    }
   }
   if (t.empty()) return false;
   char* end = nullptr;

@@ -2,11 +2,15 @@
 // dense QP for p = 2. See static_optimization.hpp.
 #include "solvers/static_optimization.hpp"
 
-#include <IpIpoptApplication.hpp>
+// Ipopt's C interface, declarations only: the library is opened with dlopen at the first frame
+// that needs Ipopt, so that a process which never reaches Ipopt (IK, ID, scaling, the QP) does
+// not load Ipopt, MUMPS, SCOTCH and METIS at start-up (about a third of the process start time
+// of `cohort run-tool`).
+#include <IpStdCInterface.h>
+#include <dlfcn.h>
 
 #include <mutex>
-#include <IpSolveStatistics.hpp>
-#include <IpTNLP.hpp>
+#include <stdexcept>
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
@@ -49,88 +53,116 @@ void fill_violation(const StaticOptimizationProblem& P, StaticOptimizationFrameR
   }
 }
 
-class SoNlp : public Ipopt::TNLP {
- public:
-  SoNlp(const StaticOptimizationProblem& P, double p, const Eigen::VectorXd& x0) : P_(P), p_(p), x0_(x0) {}
-  Eigen::VectorXd x;
-  double objective = 0;
-  Ipopt::SolverReturn status = Ipopt::INTERNAL_ERROR;
-
-  bool get_nlp_info(Ipopt::Index& n, Ipopt::Index& m, Ipopt::Index& nnz_jac, Ipopt::Index& nnz_h,
-                    IndexStyleEnum& style) override {
-    n = static_cast<Ipopt::Index>(P_.A.cols());
-    m = static_cast<Ipopt::Index>(P_.A.rows());
-    nnz_jac = n * m;
-    nnz_h = n;
-    style = C_STYLE;
-    return true;
-  }
-  bool get_bounds_info(Ipopt::Index n, Ipopt::Number* xl, Ipopt::Number* xu, Ipopt::Index m, Ipopt::Number* gl,
-                       Ipopt::Number* gu) override {
-    for (Ipopt::Index i = 0; i < n; ++i) {
-      xl[i] = std::isfinite(P_.lower[i]) ? P_.lower[i] : -kIpoptInf;
-      xu[i] = std::isfinite(P_.upper[i]) ? P_.upper[i] : kIpoptInf;
-    }
-    for (Ipopt::Index i = 0; i < m; ++i) gl[i] = gu[i] = P_.b[i];
-    return true;
-  }
-  bool get_starting_point(Ipopt::Index n, bool init_x, Ipopt::Number* x0, bool, Ipopt::Number*, Ipopt::Number*,
-                          Ipopt::Index, bool, Ipopt::Number*) override {
-    if (init_x)
-      for (Ipopt::Index i = 0; i < n; ++i) x0[i] = x0_[i];
-    return true;
-  }
-  bool eval_f(Ipopt::Index n, const Ipopt::Number* x, bool, Ipopt::Number& f) override {
-    f = 0;
-    for (Ipopt::Index i = 0; i < n; ++i) f += std::pow(std::abs(x[i]), p_);
-    return true;
-  }
-  bool eval_grad_f(Ipopt::Index n, const Ipopt::Number* x, bool, Ipopt::Number* g) override {
-    for (Ipopt::Index i = 0; i < n; ++i) {
-      const double a = p_ * std::pow(std::abs(x[i]), p_ - 1);
-      g[i] = x[i] < 0 ? -a : a;
-    }
-    return true;
-  }
-  bool eval_g(Ipopt::Index n, const Ipopt::Number* x, bool, Ipopt::Index m, Ipopt::Number* g) override {
-    const Eigen::Map<const Eigen::VectorXd> xv(x, n);
-    Eigen::Map<Eigen::VectorXd>(g, m) = P_.A * xv;
-    return true;
-  }
-  bool eval_jac_g(Ipopt::Index n, const Ipopt::Number*, bool, Ipopt::Index m, Ipopt::Index, Ipopt::Index* iRow,
-                  Ipopt::Index* jCol, Ipopt::Number* values) override {
-    Ipopt::Index k = 0;
-    for (Ipopt::Index i = 0; i < m; ++i)
-      for (Ipopt::Index j = 0; j < n; ++j, ++k) {
-        if (values) values[k] = P_.A(i, j);
-        else {
-          iRow[k] = i;
-          jCol[k] = j;
-        }
-      }
-    return true;
-  }
-  bool eval_h(Ipopt::Index n, const Ipopt::Number* x, bool, Ipopt::Number obj_factor, Ipopt::Index, const Ipopt::Number*,
-              bool, Ipopt::Index, Ipopt::Index* iRow, Ipopt::Index* jCol, Ipopt::Number* values) override {
-    for (Ipopt::Index i = 0; i < n; ++i) {
-      if (values) values[i] = obj_factor * p_ * (p_ - 1) * (p_ == 2 ? 1.0 : std::pow(std::abs(x[i]), p_ - 2));
-      else iRow[i] = jCol[i] = i;
-    }
-    return true;
-  }
-  void finalize_solution(Ipopt::SolverReturn st, Ipopt::Index n, const Ipopt::Number* xs, const Ipopt::Number*,
-                         const Ipopt::Number*, Ipopt::Index, const Ipopt::Number*, const Ipopt::Number*,
-                         Ipopt::Number obj, const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) override {
-    status = st;
-    x = Eigen::Map<const Eigen::VectorXd>(xs, n);
-    objective = obj;
-  }
-
- private:
-  const StaticOptimizationProblem& P_;
-  double p_;
-  Eigen::VectorXd x0_;
+// the frame's problem for Ipopt's callbacks (user_data). The constraints are g(x) = A x - b with
+// bounds 0 = g = 0, so that the bounds handed to Ipopt do not change from frame to frame and one
+// Ipopt problem serves every frame (creating one costs about 1.5 ms). Ipopt's equality
+// residual is g(x) - g_L either way: fl(A x) - b, the same numbers as with g(x) = A x, g_L = b.
+struct IpoptFrame {
+  const StaticOptimizationProblem* P = nullptr;
+  double p = 2;
+  int iterations = 0;
 };
+
+Bool ipopt_eval_f(Index n, Number* x, Bool, Number* f, UserDataPtr user) {
+  const IpoptFrame& F = *static_cast<IpoptFrame*>(user);
+  double sum = 0;
+  for (Index i = 0; i < n; ++i) sum += std::pow(std::abs(x[i]), F.p);
+  *f = sum;
+  return TRUE;
+}
+
+Bool ipopt_eval_grad_f(Index n, Number* x, Bool, Number* g, UserDataPtr user) {
+  const IpoptFrame& F = *static_cast<IpoptFrame*>(user);
+  for (Index i = 0; i < n; ++i) {
+    const double a = F.p * std::pow(std::abs(x[i]), F.p - 1);
+    g[i] = x[i] < 0 ? -a : a;
+  }
+  return TRUE;
+}
+
+Bool ipopt_eval_g(Index n, Number* x, Bool, Index m, Number* g, UserDataPtr user) {
+  const StaticOptimizationProblem& P = *static_cast<IpoptFrame*>(user)->P;
+  const Eigen::Map<const Eigen::VectorXd> xv(x, n);
+  Eigen::Map<Eigen::VectorXd> gv(g, m);
+  // two statements: the product first (as Ipopt saw it before), then the right-hand side
+  gv = P.A * xv;
+  gv -= P.b;
+  return TRUE;
+}
+
+Bool ipopt_eval_jac_g(Index n, Number*, Bool, Index m, Index, Index* iRow, Index* jCol, Number* values,
+                      UserDataPtr user) {
+  const StaticOptimizationProblem& P = *static_cast<IpoptFrame*>(user)->P;
+  Index k = 0;
+  for (Index i = 0; i < m; ++i)
+    for (Index j = 0; j < n; ++j, ++k) {
+      if (values) values[k] = P.A(i, j);
+      else {
+        iRow[k] = i;
+        jCol[k] = j;
+      }
+    }
+  return TRUE;
+}
+
+Bool ipopt_eval_h(Index n, Number* x, Bool, Number obj_factor, Index, Number*, Bool, Index, Index* iRow, Index* jCol,
+                  Number* values, UserDataPtr user) {
+  const double p = static_cast<IpoptFrame*>(user)->p;
+  for (Index i = 0; i < n; ++i) {
+    if (values) values[i] = obj_factor * p * (p - 1) * (p == 2 ? 1.0 : std::pow(std::abs(x[i]), p - 2));
+    else iRow[i] = jCol[i] = i;
+  }
+  return TRUE;
+}
+
+// records the iteration count as Ipopt's statistics give it: the last call is the final
+// iterate's convergence check; inside the restoration phase (alg_mod 1) Ipopt numbers the
+// iterations one ahead of the count it reports when the solve ends there
+Bool ipopt_intermediate(Index alg_mod, Index iter_count, Number, Number, Number, Number, Number, Number, Number, Number,
+                        Index, UserDataPtr user) {
+  static_cast<IpoptFrame*>(user)->iterations = alg_mod == 1 ? iter_count - 1 : iter_count;
+  return TRUE;
+}
+
+// the functions of Ipopt's C interface, resolved once from the shared library
+struct IpoptLibrary {
+  decltype(&::CreateIpoptProblem) create = nullptr;
+  decltype(&::FreeIpoptProblem) free = nullptr;
+  decltype(&::AddIpoptStrOption) str_option = nullptr;
+  decltype(&::AddIpoptNumOption) num_option = nullptr;
+  decltype(&::AddIpoptIntOption) int_option = nullptr;
+  decltype(&::SetIntermediateCallback) intermediate = nullptr;
+  decltype(&::IpoptSolve) solve = nullptr;
+};
+
+// opens Ipopt (COHORT_IPOPT_LIBRARY: its file, from the build) at the first call; the caller
+// holds ipopt_mutex(). A missing library or symbol is a std::runtime_error naming it.
+const IpoptLibrary& ipopt_library() {
+  static IpoptLibrary lib;
+  static bool loaded = false;
+  if (loaded) return lib;
+  void* h = nullptr;
+  std::string tried;
+  for (const char* name : {COHORT_IPOPT_LIBRARY, COHORT_IPOPT_SONAME}) {
+    if ((h = dlopen(name, RTLD_NOW | RTLD_LOCAL))) break;
+    const char* e = dlerror();
+    tried += std::string("; ") + (e ? e : name);
+  }
+  if (!h) throw std::runtime_error("static optimization: cannot load Ipopt" + tried);
+  auto sym = [&](auto& fn, const char* name) {
+    fn = reinterpret_cast<std::remove_reference_t<decltype(fn)>>(dlsym(h, name));
+    if (!fn) throw std::runtime_error(std::string("static optimization: Ipopt library has no ") + name);
+  };
+  sym(lib.create, "CreateIpoptProblem");
+  sym(lib.free, "FreeIpoptProblem");
+  sym(lib.str_option, "AddIpoptStrOption");
+  sym(lib.num_option, "AddIpoptNumOption");
+  sym(lib.int_option, "AddIpoptIntOption");
+  sym(lib.intermediate, "SetIntermediateCallback");
+  sym(lib.solve, "IpoptSolve");
+  loaded = true;
+  return lib;
+}
 
 }  // namespace
 
@@ -143,7 +175,11 @@ std::mutex& ipopt_mutex() {
 }
 
 struct StaticOptimizationSolver::Impl {
-  Ipopt::SmartPtr<Ipopt::IpoptApplication> app;
+  // the Ipopt problem of the last frame that reached Ipopt (its options set), kept while the
+  // size and the variable bounds stay the same; created and freed under ipopt_mutex()
+  IpoptProblem ipopt = nullptr;
+  Eigen::VectorXd ipopt_lower, ipopt_upper;
+  Eigen::Index ipopt_m = -1;
   Eigen::VectorXd last;
   Eigen::VectorXd lambda;  // the QP's last dual solution
 };
@@ -152,28 +188,13 @@ StaticOptimizationSolver::StaticOptimizationSolver(const StaticOptimizationOptio
     : options_(options), impl_(std::make_unique<Impl>()) {
   const std::string why = options.validate();
   if (!why.empty()) throw std::invalid_argument("StaticOptimizationOptions: " + why);
-  std::lock_guard<std::mutex> lock(ipopt_mutex());
-  impl_->app = IpoptApplicationFactory();
-  auto& o = *impl_->app->Options();
-  o.SetIntegerValue("print_level", 0);
-  o.SetStringValue("sb", "yes");
-  o.SetNumericValue("tol", options.tolerance);
-  o.SetNumericValue("constr_viol_tol", options.feasibility_tolerance * 1e-3);
-  o.SetIntegerValue("max_iter", options.max_iterations);
-  o.SetStringValue("jac_c_constant", "yes");
-  o.SetStringValue("jac_d_constant", "yes");
-  if (options.activation_exponent == 2) o.SetStringValue("hessian_constant", "yes");
-  o.SetStringValue("mu_strategy", "adaptive");
-  o.SetStringValue("nlp_scaling_method", "none");
-  o.SetNumericValue("bound_relax_factor", 1e-12);
-  o.SetNumericValue("acceptable_constr_viol_tol", options.feasibility_tolerance * 1e-3);
-  o.SetNumericValue("acceptable_tol", options.tolerance * 10);
-  impl_->app->Initialize();
 }
 
 StaticOptimizationSolver::~StaticOptimizationSolver() {
-  std::lock_guard<std::mutex> lock(ipopt_mutex());
-  impl_.reset();
+  if (impl_ && impl_->ipopt) {
+    std::lock_guard<std::mutex> lock(ipopt_mutex());
+    ipopt_library().free(impl_->ipopt);
+  }
 }
 
 StaticOptimizationFrameResult StaticOptimizationSolver::solve(const StaticOptimizationProblem& P,
@@ -190,20 +211,62 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve(const StaticOptimi
   const Eigen::Index n = P.A.cols();
   Eigen::VectorXd x0 = x0_in.size() == n ? x0_in : Eigen::VectorXd::Zero(n);
   for (Eigen::Index i = 0; i < n; ++i) x0[i] = std::min(P.upper[i], std::max(P.lower[i], x0[i]));
-  Ipopt::SmartPtr<SoNlp> nlp = new SoNlp(P, options_.activation_exponent, x0);
-  std::unique_lock<std::mutex> lock(ipopt_mutex());
-  const Ipopt::ApplicationReturnStatus st = impl_->app->OptimizeTNLP(Ipopt::SmartPtr<Ipopt::TNLP>(GetRawPtr(nlp)));
-  lock.unlock();
+  Eigen::VectorXd xl(n), xu(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    xl[i] = std::isfinite(P.lower[i]) ? P.lower[i] : -kIpoptInf;
+    xu[i] = std::isfinite(P.upper[i]) ? P.upper[i] : kIpoptInf;
+  }
+  const Eigen::Index m = P.A.rows();
+  IpoptFrame frame{&P, options_.activation_exponent, 0};
+  Eigen::VectorXd x = x0;
+  double objective = 0;
+  ApplicationReturnStatus st;
+  {
+    std::lock_guard<std::mutex> lock(ipopt_mutex());
+    const IpoptLibrary& ip = ipopt_library();
+    Impl& I = *impl_;
+    if (I.ipopt && (I.ipopt_m != m || I.ipopt_lower.size() != n || I.ipopt_lower != xl || I.ipopt_upper != xu)) {
+      ip.free(I.ipopt);
+      I.ipopt = nullptr;
+    }
+    if (!I.ipopt) {
+      Eigen::VectorXd zeros = Eigen::VectorXd::Zero(m);
+      I.ipopt = ip.create(static_cast<Index>(n), xl.data(), xu.data(), static_cast<Index>(m), zeros.data(), zeros.data(),
+                          static_cast<Index>(n * m), static_cast<Index>(n), 0, ipopt_eval_f, ipopt_eval_g, ipopt_eval_grad_f,
+                          ipopt_eval_jac_g, ipopt_eval_h);
+      if (!I.ipopt) throw std::runtime_error("static optimization: Ipopt could not create the problem");
+      I.ipopt_m = m;
+      I.ipopt_lower = xl;
+      I.ipopt_upper = xu;
+      auto str = [&](const char* k, const char* v) { ip.str_option(I.ipopt, const_cast<char*>(k), const_cast<char*>(v)); };
+      auto num = [&](const char* k, double v) { ip.num_option(I.ipopt, const_cast<char*>(k), v); };
+      ip.int_option(I.ipopt, const_cast<char*>("print_level"), 0);
+      str("sb", "yes");
+      num("tol", options_.tolerance);
+      num("constr_viol_tol", options_.feasibility_tolerance * 1e-3);
+      ip.int_option(I.ipopt, const_cast<char*>("max_iter"), options_.max_iterations);
+      str("jac_c_constant", "yes");
+      str("jac_d_constant", "yes");
+      if (options_.activation_exponent == 2) str("hessian_constant", "yes");
+      str("mu_strategy", "adaptive");
+      str("nlp_scaling_method", "none");
+      num("bound_relax_factor", 1e-12);
+      num("acceptable_constr_viol_tol", options_.feasibility_tolerance * 1e-3);
+      num("acceptable_tol", options_.tolerance * 10);
+      ip.intermediate(I.ipopt, ipopt_intermediate);
+    }
+    st = ip.solve(I.ipopt, x.data(), nullptr, &objective, nullptr, nullptr, nullptr, &frame);
+  }
   StaticOptimizationFrameResult r;
-  r.x = nlp->x.size() == n ? nlp->x : x0;
-  r.objective = nlp->objective;
-  if (auto stats = impl_->app->Statistics(); Ipopt::IsValid(stats)) r.iterations = stats->IterationCount();
-  if (st == Ipopt::Solve_Succeeded || st == Ipopt::Solved_To_Acceptable_Level) {
+  r.x = x;
+  r.objective = objective;
+  r.iterations = frame.iterations;
+  if (st == Solve_Succeeded || st == Solved_To_Acceptable_Level) {
     r.status = StaticOptimizationFrameResult::Status::Success;
-  } else if (st == Ipopt::Maximum_Iterations_Exceeded) {
+  } else if (st == Maximum_Iterations_Exceeded) {
     r.status = StaticOptimizationFrameResult::Status::MaxIterations;
     r.message = "Ipopt stopped at its iteration limit";
-  } else if (st == Ipopt::Infeasible_Problem_Detected) {
+  } else if (st == Infeasible_Problem_Detected) {
     r.status = StaticOptimizationFrameResult::Status::Infeasible;
     r.message = "Ipopt: the problem is locally infeasible";
   } else {
