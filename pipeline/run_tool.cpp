@@ -16,6 +16,7 @@
 #include "pipeline/trc.hpp"
 #include "pipeline/run_scale.hpp"
 #include "pipeline/run_so.hpp"
+#include "pipeline/run_cmc.hpp"
 #include "pipeline/stages.hpp"
 #include "solvers/inverse_kinematics.hpp"
 
@@ -95,9 +96,10 @@ RunToolReport run_tool(const std::string& setup_path, const RunToolOptions& opti
   if (tool == "InverseDynamicsTool") return run_inverse_dynamics_tool(setup, options);
   if (tool == "ScaleTool") return run_scale_tool(setup, options);
   if (tool == "AnalyzeTool") return run_static_optimization_tool(setup, options);
+  if (tool == "CMCTool") return run_cmc_tool(setup, options);
   throw setup.error(setup.node(), "cohort run-tool does not run <" + tool +
                                       "> setups yet (it runs ScaleTool, InverseKinematicsTool, InverseDynamicsTool and "
-                                      "AnalyzeTool with StaticOptimization)");
+                                      "AnalyzeTool with StaticOptimization, CMCTool)");
 }
 
 }  // namespace cohort

@@ -1,0 +1,82 @@
+// Issue 6 benchmark (a plain timing program): computed muscle control on OpenSim's arm26 CMC
+// setups — the solve inside the tool and the whole process `cohort run-tool` (reading the
+// model, the kinematics, filtering, CMC, writing the five files). Prints a Markdown section for
+// BENCHMARKS.md.
+//   cmc_bench COHORT_BINARY [REPEATS]
+#include <sys/resource.h>
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "pipeline/run_tool.hpp"
+
+namespace fs = std::filesystem;
+using namespace cohort;
+
+namespace {
+
+// user + system CPU time of the children that have ended so far (s)
+double children_cpu_s() {
+  rusage u{};
+  getrusage(RUSAGE_CHILDREN, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+struct Case {
+  const char* label;
+  std::string setup;
+  double opensim_process_s;  // OpenSim 4.6 here, whole process; < 0 unknown
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: cmc_bench COHORT_BINARY [REPEATS]\n");
+    return 2;
+  }
+  const std::string bin = argv[1];
+  const int repeats = argc > 2 ? std::max(1, std::atoi(argv[2])) : 5;
+  const fs::path R = fs::path(COHORT_SHARED_DIR) / "reference/opensim/arm26_core_tests/cmc";
+  const fs::path out = fs::temp_directory_path() / "cohort-cmc-bench";
+  fs::create_directories(out);
+  const std::vector<Case> cases{
+      {"CMC arm26_core_tests (0.4–0.65 s, 6 muscles, 2 reserves)", (R / "arm26_Setup_CMC.xml").string(), 3.6},
+      {"CMC arm26_core_tests EMG-driven", (R / "arm26_Setup_ComputedMuscleControl_EMG.xml").string(), -1},
+  };
+  std::printf("| case | CMC inside the tool | whole process `cohort run-tool` (wall; CPU) | OpenSim 4.6 here | speed-up (process wall) |\n");
+  std::printf("|---|---|---|---|---|\n");
+  for (const auto& c : cases) {
+    std::vector<double> inside, process, cpu;
+    for (int r = 0; r < repeats; ++r) {
+      RunToolOptions o;
+      o.out_dir = out.string();
+      inside.push_back(run_tool(c.setup, o).seconds);
+      const std::string cmd = bin + " run-tool " + c.setup + " --out " + out.string() + " > /dev/null 2>&1";
+      const double c0 = children_cpu_s();
+      const auto t0 = std::chrono::steady_clock::now();
+      if (std::system(cmd.c_str()) != 0) std::fprintf(stderr, "failed: %s\n", cmd.c_str());
+      process.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      cpu.push_back(children_cpu_s() - c0);
+    }
+    const double in_s = median(inside), proc_s = median(process);
+    char os[64] = "–", sp[64] = "–";
+    if (c.opensim_process_s > 0) {
+      std::snprintf(os, sizeof os, "%.1f s", c.opensim_process_s);
+      std::snprintf(sp, sizeof sp, "%.1f×", c.opensim_process_s / proc_s);
+    }
+    std::printf("| %s | %.3f s | %.3f s; %.3f s | %s | %s |\n", c.label, in_s, proc_s, median(cpu), os, sp);
+  }
+  return 0;
+}

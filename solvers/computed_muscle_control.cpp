@@ -1,0 +1,1033 @@
+// Computed muscle control: the window loop, the actuator predictor, the root solver and the
+// CVODE integrator. See computed_muscle_control.hpp.
+#include "solvers/computed_muscle_control.hpp"
+
+#include <IpStdCInterface.h>
+#include <cvode/cvode.h>
+#include <dlfcn.h>
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <mutex>
+#include <stdexcept>
+
+#include "model/dynamics.hpp"
+#include "model/error.hpp"
+#include "model/geometry_path.hpp"
+#include "model/kinematics.hpp"
+#include "solvers/static_optimization.hpp"
+
+namespace cohort {
+
+std::mutex& ipopt_mutex();  // solvers/static_optimization.cpp: every Ipopt call of the process
+
+std::string CmcOptions::validate() const {
+  if (!(time_window > 0)) return "cmc_time_window must be > 0";
+  if (!(integrator_tolerance > 0)) return "integrator_error_tolerance must be > 0";
+  if (!(max_step > 0)) return "maximum_integrator_step_size must be > 0";
+  if (!(min_step >= 0) || min_step > max_step) return "minimum_integrator_step_size must lie in [0, maximum_integrator_step_size]";
+  if (max_steps < 1) return "maximum_number_of_integrator_steps must be >= 1";
+  if (!(predictor_accuracy > 0) || !(predictor_max_step > 0)) return "the predictor's accuracy and step must be > 0";
+  if (!(root_tolerance > 0)) return "the root tolerance must be > 0";
+  return "";
+}
+
+// ---- one muscle over a window -----------------------------------------------------------------
+
+double MuscleWindow::length(double t) const {
+  const double h = t1 - t0;
+  if (!(h > 0)) return l0;
+  const double s = (t - t0) / h, s2 = s * s, s3 = s2 * s;
+  return (2 * s3 - 3 * s2 + 1) * l0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * l1 + (s3 - s2) * h * v1;
+}
+
+namespace {
+
+inline void muscle_rhs(const MuscleModel& m, double lmt, double u, const double y[2], double dy[2]) {
+  dy[0] = activation_rate(m, u, y[0]);
+  dy[1] = thelen_elastic_tendon_fiber(m, lmt, y[0], y[1]).fiber_velocity;
+}
+
+}  // namespace
+
+double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double u, double y[2], double accuracy,
+                            double max_step, int* steps_out) {
+  // Runge-Kutta-Merson with its embedded error estimate (4th order; Simbody's
+  // RungeKuttaMersonIntegrator), error measured against max(|y|, 1) as Simbody weighs states
+  double t = w.t0;
+  const double tend = w.t1;
+  double h = std::min(max_step, tend - t);
+  int steps = 0;
+  double k1[2], k2[2], k3[2], k4[2], k5[2], yt[2];
+  while (t < tend - 1e-14 * std::max(1.0, std::abs(tend)) && steps < 100000) {
+    if (t + h > tend) h = tend - t;
+    muscle_rhs(m, w.length(t), u, y, k1);
+    for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 3 * k1[i];
+    muscle_rhs(m, w.length(t + h / 3), u, yt, k2);
+    for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 6 * (k1[i] + k2[i]);
+    muscle_rhs(m, w.length(t + h / 3), u, yt, k3);
+    for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 8 * (k1[i] + 3 * k3[i]);
+    muscle_rhs(m, w.length(t + h / 2), u, yt, k4);
+    for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 2 * (k1[i] - 3 * k3[i] + 4 * k4[i]);
+    muscle_rhs(m, w.length(t + h), u, yt, k5);
+    double err = 0;
+    double ynew[2];
+    for (int i = 0; i < 2; ++i) {
+      ynew[i] = y[i] + h / 6 * (k1[i] + 4 * k4[i] + k5[i]);
+      const double e = std::abs(h / 30 * (2 * k1[i] - 9 * k3[i] + 8 * k4[i] - k5[i]));
+      err = std::max(err, e / std::max(1.0, std::abs(ynew[i])));
+    }
+    ++steps;
+    const double ratio = err / accuracy;
+    if (ratio <= 1 || h <= 1e-12) {
+      t += h;
+      y[0] = ynew[0];
+      y[1] = ynew[1];
+    }
+    const double grow = ratio > 0 ? 0.9 * std::pow(ratio, -0.25) : 5.0;
+    h = std::min(max_step, h * std::clamp(grow, 0.1, 5.0));
+  }
+  if (steps_out) *steps_out += steps;
+  return thelen_elastic_tendon_fiber(m, w.length(tend), y[0], y[1]).tendon_force;
+}
+
+double brent_root(const std::function<double(double)>& f, double ax, double bx, double tol, int* evaluations) {
+  // OpenSim's RootSolver::solve for one component (Brent's zeroin)
+  double a = ax, b = bx, fa = f(a), fb = f(b);
+  int evals = 2;
+  double c = a, fc = fa;
+  for (int iter = 0; iter < 200; ++iter) {
+    if ((fb > 0 && fc > 0) || (fb < 0 && fc < 0)) {
+      c = a;
+      fc = fa;
+    }
+    const double prev_step = b - a;
+    if (std::abs(fc) < std::abs(fb)) {
+      a = b;
+      b = c;
+      c = a;
+      fa = fb;
+      fb = fc;
+      fc = fa;
+    }
+    const double tol_act = 2.0 * std::numeric_limits<double>::epsilon() * std::abs(b) + 0.5 * tol;
+    double new_step = 0.5 * (c - b);
+    if (std::abs(new_step) <= tol_act || fb == 0.0) break;
+    if (std::abs(prev_step) >= tol_act && std::abs(fa) > std::abs(fb)) {
+      double p, q;
+      const double cb = c - b;
+      if (a == c) {
+        const double t1 = fb / fa;
+        p = cb * t1;
+        q = 1.0 - t1;
+      } else {
+        const double qq = fa / fc, t1 = fb / fc, t2 = fb / fa;
+        p = t2 * (cb * qq * (qq - t1) - (b - a) * (t1 - 1.0));
+        q = (qq - 1.0) * (t1 - 1.0) * (t2 - 1.0);
+      }
+      if (p > 0) q = -q;
+      else p = -p;
+      if (p < (0.75 * cb * q - 0.5 * std::abs(tol_act * q)) && p < std::abs(0.5 * prev_step * q)) new_step = p / q;
+    }
+    if (std::abs(new_step) < tol_act) new_step = new_step > 0 ? tol_act : -tol_act;
+    a = b;
+    fa = fb;
+    b += new_step;
+    fb = f(b);
+    ++evals;
+  }
+  if (evaluations) *evaluations += evals;
+  return b;
+}
+
+// ---- CVODE ------------------------------------------------------------------------------------
+
+struct CvodeIntegrator::Impl {
+  int n = 0;
+  Rhs rhs;
+  Options opt;
+  SUNContext ctx = nullptr;
+  void* mem = nullptr;
+  N_Vector y = nullptr;
+  SUNMatrix A = nullptr;
+  SUNLinearSolver LS = nullptr;
+  Eigen::VectorXd ye, ydot_e, yout;
+  double t = 0;
+  double last_step = 0;  // the step CVODE would take next, at the end of the last advance
+  bool initialised = false;
+
+  static int f(realtype t, N_Vector y, N_Vector ydot, void* data) {
+    Impl* self = static_cast<Impl*>(data);
+    const Eigen::Map<const Eigen::VectorXd> ym(N_VGetArrayPointer(y), self->n);
+    self->ye = ym;
+    self->rhs(t, self->ye, self->ydot_e);
+    if (!self->ydot_e.allFinite()) return 1;  // recoverable: CVODE retries a smaller step
+    Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(ydot), self->n) = self->ydot_e;
+    return 0;
+  }
+};
+
+CvodeIntegrator::CvodeIntegrator(int n, Rhs rhs, const Options& options) : impl_(std::make_unique<Impl>()) {
+  Impl& I = *impl_;
+  I.n = n;
+  I.rhs = std::move(rhs);
+  I.opt = options;
+  I.ye.resize(n);
+  I.ydot_e.resize(n);
+  I.yout = Eigen::VectorXd::Zero(n);
+  if (SUNContext_Create(nullptr, &I.ctx) != 0) throw std::runtime_error("SUNContext_Create failed");
+  I.y = N_VNew_Serial(n, I.ctx);
+  I.A = SUNDenseMatrix(n, n, I.ctx);
+  I.LS = SUNLinSol_Dense(I.y, I.A, I.ctx);
+  I.mem = CVodeCreate(CV_BDF, I.ctx);
+  if (!I.y || !I.A || !I.LS || !I.mem) throw std::runtime_error("CVODE: allocation failed");
+}
+
+CvodeIntegrator::~CvodeIntegrator() {
+  Impl& I = *impl_;
+  if (I.mem) CVodeFree(&I.mem);
+  if (I.LS) SUNLinSolFree(I.LS);
+  if (I.A) SUNMatDestroy(I.A);
+  if (I.y) N_VDestroy(I.y);
+  if (I.ctx) SUNContext_Free(&I.ctx);
+}
+
+void CvodeIntegrator::reset(double t0, const Eigen::VectorXd& y0) {
+  Impl& I = *impl_;
+  Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(I.y), I.n) = y0;
+  if (!I.initialised) {
+    CVodeInit(I.mem, &Impl::f, t0, I.y);
+    CVodeSetUserData(I.mem, &I);
+    CVodeSetLinearSolver(I.mem, I.LS, I.A);
+    I.initialised = true;
+  } else {
+    CVodeReInit(I.mem, t0, I.y);
+  }
+  CVodeSStolerances(I.mem, I.opt.relative_tolerance, I.opt.absolute_tolerance);
+  if (I.opt.max_step > 0) CVodeSetMaxStep(I.mem, I.opt.max_step);
+  if (I.opt.min_step > 0) CVodeSetMinStep(I.mem, I.opt.min_step);
+  CVodeSetMaxNumSteps(I.mem, I.opt.max_steps);
+  CVodeSetMaxErrTestFails(I.mem, 20);
+  CVodeSetMaxConvFails(I.mem, 50);
+  // restart with the step size the last advance ended with (CVODE would start from a tiny
+  // estimate and ramp up again after every window's restart)
+  if (I.last_step > 0) CVodeSetInitStep(I.mem, I.last_step);
+  I.t = t0;
+  I.yout = y0;
+}
+
+bool CvodeIntegrator::advance(double t_end, const std::function<void(double, const Eigen::VectorXd&)>& on_step,
+                              std::string* message, long* steps) {
+  Impl& I = *impl_;
+  if (t_end <= I.t) return true;
+  CVodeSetStopTime(I.mem, t_end);
+  long taken = 0;
+  while (I.t < t_end) {
+    realtype tret = I.t;
+    const int flag = CVode(I.mem, t_end, I.y, &tret, CV_ONE_STEP);
+    if (flag < 0) {
+      if (message) {
+        char* name = CVodeGetReturnFlagName(flag);
+        *message = std::string("CVODE failed at t = ") + std::to_string(I.t) + ": " + (name ? name : "?");
+        free(name);
+      }
+      if (steps) *steps += taken;
+      return false;
+    }
+    ++taken;
+    if (taken > I.opt.max_steps) {
+      if (message) *message = "more than " + std::to_string(I.opt.max_steps) + " integrator steps in one window at t = " + std::to_string(tret);
+      if (steps) *steps += taken;
+      return false;
+    }
+    I.t = tret;
+    realtype hcur = 0;
+    if (CVodeGetCurrentStep(I.mem, &hcur) == CV_SUCCESS && hcur > 0) I.last_step = hcur;
+    I.yout = Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(I.y), I.n);
+    if (on_step) on_step(I.t, I.yout);
+    if (flag == CV_TSTOP_RETURN) break;
+  }
+  if (steps) *steps += taken;
+  return true;
+}
+
+double CvodeIntegrator::time() const { return impl_->t; }
+const Eigen::VectorXd& CvodeIntegrator::state() const { return impl_->yout; }
+
+// ---- the CMC run ------------------------------------------------------------------------------
+
+namespace {
+
+constexpr double kMinCmcControl = 0.02;   // CMC.cpp MIN_CMC_CONTROL_VALUE
+constexpr double kMaxCmcControl = 1.0;    // MAX_CMC_CONTROL_VALUE
+constexpr double kMaxRraControl = 10000;  // MAX_CONTROLS_FOR_RRA
+
+// min ½ xᵀ H x + gᵀ x, lo <= x <= hi (H positive definite), by projected Newton steps (Bertsekas):
+// fix the variables at bounds whose gradient pushes outward, Newton on the rest, the step
+// projected on the box and halved until the objective decreases; repeat until nothing moves.
+Eigen::VectorXd box_qp(const Eigen::MatrixXd& H, const Eigen::VectorXd& g, const Eigen::VectorXd& lo,
+                       const Eigen::VectorXd& hi) {
+  const Eigen::Index n = g.size();
+  Eigen::VectorXd x = (-g).cwiseQuotient(H.diagonal()).cwiseMax(lo).cwiseMin(hi);
+  for (int it = 0; it < 100; ++it) {
+    const Eigen::VectorXd grad = H * x + g;
+    std::vector<Eigen::Index> fr;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const bool at_lo = x[i] <= lo[i] && grad[i] > 0, at_hi = x[i] >= hi[i] && grad[i] < 0;
+      if (!at_lo && !at_hi) fr.push_back(i);
+    }
+    Eigen::VectorXd xn = x;
+    if (!fr.empty()) {
+      const Eigen::Index m = static_cast<Eigen::Index>(fr.size());
+      Eigen::MatrixXd Hf(m, m);
+      Eigen::VectorXd rf(m);
+      for (Eigen::Index a = 0; a < m; ++a) {
+        rf[a] = grad[fr[a]];
+        for (Eigen::Index b = 0; b < m; ++b) Hf(a, b) = H(fr[a], fr[b]);
+      }
+      const Eigen::VectorXd d = Hf.ldlt().solve(-rf);
+      // the projected Newton path clamp(x + α d), α halved until the objective decreases
+      auto objective = [&](const Eigen::VectorXd& v) { return 0.5 * v.dot(H * v) + g.dot(v); };
+      const double f0 = objective(x);
+      for (double alpha = 1; alpha > 1e-10; alpha *= 0.5) {
+        xn = x;
+        for (Eigen::Index a = 0; a < m; ++a) xn[fr[a]] = std::clamp(x[fr[a]] + alpha * d[a], lo[fr[a]], hi[fr[a]]);
+        if (objective(xn) <= f0) break;
+      }
+    }
+    const double change = (xn - x).lpNorm<Eigen::Infinity>();
+    x = xn;
+    if (change <= 1e-14 * std::max(1.0, x.lpNorm<Eigen::Infinity>())) break;
+  }
+  return x;
+}
+
+// ---- ActuatorForceTargetFast as OpenSim solves it ---------------------------------------------
+//
+// Ipopt on the forces f: objective Σ f_j² / F_j² (its gradient plus the state tasks' term),
+// the linear constraints w (q̈* − q̈(f)) = 0, L-BFGS Hessian (limited-memory, history 500),
+// convergence and constraint tolerances 1e-4, adaptive μ, obj_scaling_factor 1,
+// nlp_scaling_max_gradient 100, started from the previous window's forces and multipliers
+// (CMCTool's settings of SimTK::Optimizer's InteriorPoint). Its loose optimum, not the exact
+// one, is what OpenSim's results carry. Ipopt is opened with dlopen, as static optimization
+// opens it (solvers/static_optimization.cpp; COHORT_IPOPT_LIBRARY from the build).
+
+struct CmcIpopt {
+  decltype(&::CreateIpoptProblem) create = nullptr;
+  decltype(&::FreeIpoptProblem) free = nullptr;
+  decltype(&::AddIpoptStrOption) str_option = nullptr;
+  decltype(&::AddIpoptNumOption) num_option = nullptr;
+  decltype(&::AddIpoptIntOption) int_option = nullptr;
+  decltype(&::IpoptSolve) solve = nullptr;
+};
+
+// the caller holds ipopt_mutex(); nullptr when the library cannot be opened
+const CmcIpopt* cmc_ipopt() {
+  static CmcIpopt lib;
+  static int state = 0;  // 0 not tried, 1 loaded, -1 unavailable
+  if (state) return state > 0 ? &lib : nullptr;
+  state = -1;
+  void* h = nullptr;
+  for (const char* name : {COHORT_IPOPT_LIBRARY, COHORT_IPOPT_SONAME})
+    if ((h = dlopen(name, RTLD_NOW | RTLD_LOCAL))) break;
+  if (!h) return nullptr;
+  bool ok = true;
+  auto sym = [&](auto& fn, const char* name) {
+    fn = reinterpret_cast<std::remove_reference_t<decltype(fn)>>(dlsym(h, name));
+    ok = ok && fn;
+  };
+  sym(lib.create, "CreateIpoptProblem");
+  sym(lib.free, "FreeIpoptProblem");
+  sym(lib.str_option, "AddIpoptStrOption");
+  sym(lib.num_option, "AddIpoptNumOption");
+  sym(lib.int_option, "AddIpoptIntOption");
+  sym(lib.solve, "IpoptSolve");
+  if (ok) state = 1;
+  return ok ? &lib : nullptr;
+}
+
+struct FastTarget {
+  Eigen::MatrixXd A;         // w × accelerations per newton (tasks × actuators)
+  Eigen::VectorXd b;         // w × q̈* − w × (bias acceleration): constraint c = b − A f
+  Eigen::VectorXd recip_F2;  // 1 / F²
+  Eigen::VectorXd linear;    // the state tasks' gradient terms
+};
+
+Bool ft_f(Index n, Number* x, Bool, Number* f, UserDataPtr u) {
+  const FastTarget& T = *static_cast<FastTarget*>(u);
+  double s = 0;
+  for (Index i = 0; i < n; ++i) s += x[i] * x[i] * T.recip_F2[i];
+  *f = s;
+  return TRUE;
+}
+Bool ft_grad(Index n, Number* x, Bool, Number* g, UserDataPtr u) {
+  const FastTarget& T = *static_cast<FastTarget*>(u);
+  for (Index i = 0; i < n; ++i) g[i] = 2 * x[i] * T.recip_F2[i] + T.linear[i];
+  return TRUE;
+}
+Bool ft_g(Index n, Number* x, Bool, Index m, Number* g, UserDataPtr u) {
+  const FastTarget& T = *static_cast<FastTarget*>(u);
+  Eigen::Map<Eigen::VectorXd>(g, m) = T.b - T.A * Eigen::Map<const Eigen::VectorXd>(x, n);
+  return TRUE;
+}
+Bool ft_jac(Index n, Number*, Bool, Index m, Index, Index* iRow, Index* jCol, Number* values, UserDataPtr u) {
+  const FastTarget& T = *static_cast<FastTarget*>(u);
+  Index k = 0;
+  for (Index i = 0; i < m; ++i)
+    for (Index j = 0; j < n; ++j, ++k) {
+      if (values) values[k] = -T.A(i, j);
+      else {
+        iRow[k] = i;
+        jCol[k] = j;
+      }
+    }
+  return TRUE;
+}
+Bool ft_h(Index, Number*, Bool, Number, Index, Number*, Bool, Index, Index*, Index*, Number*, UserDataPtr) {
+  return FALSE;  // limited-memory Hessian
+}
+
+struct Runner {
+  const CmcProblem& P;
+  const CmcOptions& O;
+  const Model& model;
+  int nq = 0, na = 0, nm = 0;
+  StaticOptimizationModel so;
+  std::vector<int> muscle_of_actuator;  // -1 for non-muscles
+  std::vector<int> actuator_of_muscle;
+  std::vector<MuscleModel> mm;          // per muscle
+  Eigen::VectorXd xmin_default, xmax_default;
+  std::vector<int> free_index;          // per coordinate: its row among the free ones, -1
+  Workspace ws;
+  PathState path;
+  Eigen::VectorXd col;
+  std::vector<Vec6> fext;
+  CmcResult R;
+  std::chrono::steady_clock::time_point start;
+
+  // OpenSim's Ipopt on the fast target: the previous window's forces and multipliers
+  Eigen::VectorXd f_prev, mult_g, mult_lo, mult_hi;
+  bool ipopt_warm = false;
+
+  // controls of the current window
+  Eigen::VectorXd x_now, x_prev;
+  double win_t0 = 0, win_t1 = 0;
+
+  Runner(const CmcProblem& p, const CmcOptions& o)
+      : P(p), O(o), model(*p.model), so(make_static_optimization_model(*p.model, true)), ws(*p.model) {
+    nq = model.nq();
+    na = static_cast<int>(so.actuators.size());
+    muscle_of_actuator.assign(na, -1);
+    for (int j = 0; j < na; ++j)
+      if (so.is_muscle[j]) {
+        const Force& f = model.forces[so.actuators[j]];
+        if (so.muscles[j].kind != MuscleKind::Thelen2003)
+          throw InputError(model.file, f.line,
+                           f.type + " '" + f.name + "': CMC models Thelen2003Muscle (elastic tendon) only so far");
+        muscle_of_actuator[j] = nm++;
+        actuator_of_muscle.push_back(j);
+        mm.push_back(so.muscles[j]);
+      }
+    xmin_default.resize(na);
+    xmax_default.resize(na);
+    for (int j = 0; j < na; ++j) {
+      const Force& f = model.forces[so.actuators[j]];
+      double lo = f.min_control < -1e299 ? -kMaxRraControl : f.min_control;
+      double hi = f.max_control > 1e299 ? kMaxRraControl : f.max_control;
+      if (so.is_muscle[j]) {
+        if (!f.properties.count("min_control")) lo = 0.01;  // the muscles' constructor default
+        if (lo < kMinCmcControl) lo = kMinCmcControl;
+        if (hi < kMaxCmcControl) hi = kMaxCmcControl;  // as CMC.cpp resets it
+      }
+      xmin_default[j] = lo;
+      xmax_default[j] = hi;
+    }
+    free_index.assign(nq, -1);
+    for (std::size_t r = 0; r < so.free_coordinates.size(); ++r) free_index[so.free_coordinates[r]] = static_cast<int>(r);
+    col.resize(nq);
+    fext.assign(model.nbodies(), Vec6::Zero());
+    R.actuators = so.actuators;
+    R.is_muscle = so.is_muscle;
+    for (int i = 0; i < nq; ++i) {
+      const Coordinate& c = model.coordinates[i];
+      R.state_labels.push_back("/jointset/" + model.joints[c.joint].name + "/" + c.name + "/value");
+    }
+    for (int i = 0; i < nq; ++i) {
+      const Coordinate& c = model.coordinates[i];
+      R.state_labels.push_back("/jointset/" + model.joints[c.joint].name + "/" + c.name + "/speed");
+    }
+    for (int k = 0; k < nm; ++k) {
+      const std::string& n = model.forces[so.actuators[actuator_of_muscle[k]]].name;
+      R.state_labels.push_back("/forceset/" + n + "/activation");
+      R.state_labels.push_back("/forceset/" + n + "/fiber_length");
+    }
+    x_now = x_prev = xmin_default;
+    f_prev = Eigen::VectorXd::Zero(na);
+  }
+
+  // the fast target by OpenSim's Ipopt; false when Ipopt is unavailable or does not succeed
+  bool solve_fast_ipopt(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Eigen::VectorXd& w,
+                        const Eigen::VectorXd& F, const Eigen::VectorXd& lo, const Eigen::VectorXd& hi,
+                        const Eigen::VectorXd& linear, Eigen::VectorXd& f) {
+    FastTarget T;
+    T.A = w.asDiagonal() * A * F.cwiseInverse().asDiagonal();
+    T.b = w.asDiagonal() * b;
+    T.recip_F2 = F.cwiseProduct(F).cwiseInverse();
+    T.linear = linear;
+    const Index n = static_cast<Index>(F.size()), m = static_cast<Index>(A.rows());
+    Eigen::VectorXd xl(n), xu(n), gl = Eigen::VectorXd::Zero(m), gu = Eigen::VectorXd::Zero(m);
+    for (Index j = 0; j < n; ++j) {
+      xl[j] = std::min(lo[j] * F[j], hi[j] * F[j]);
+      xu[j] = std::max(lo[j] * F[j], hi[j] * F[j]);
+    }
+    std::lock_guard<std::mutex> lock(ipopt_mutex());
+    const CmcIpopt* ip = cmc_ipopt();
+    if (!ip) return false;
+    IpoptProblem prob = ip->create(n, xl.data(), xu.data(), m, gl.data(), gu.data(), n * m, 0, 0, &ft_f, &ft_g,
+                                   &ft_grad, &ft_jac, &ft_h);
+    if (!prob) return false;
+    auto num = [&](const char* k, double v) { ip->num_option(prob, const_cast<char*>(k), v); };
+    auto str = [&](const char* k, const char* v) { ip->str_option(prob, const_cast<char*>(k), const_cast<char*>(v)); };
+    for (const char* k : {"tol", "dual_inf_tol", "compl_inf_tol", "acceptable_tol", "acceptable_dual_inf_tol",
+                          "acceptable_compl_inf_tol", "constr_viol_tol", "acceptable_constr_viol_tol"})
+      num(k, O.optimizer_tolerance);
+    ip->int_option(prob, const_cast<char*>("max_iter"), O.optimizer_max_iterations);
+    ip->int_option(prob, const_cast<char*>("limited_memory_max_history"), 500);
+    ip->int_option(prob, const_cast<char*>("print_level"), 0);
+    str("mu_strategy", "adaptive");
+    str("hessian_approximation", "limited-memory");
+    str("sb", "yes");
+    num("obj_scaling_factor", 1);
+    num("nlp_scaling_max_gradient", 100);
+    const bool warm = ipopt_warm && mult_lo.size() == n && mult_g.size() == m;
+    if (warm) str("warm_start_init_point", "yes");
+    if (!warm) {
+      mult_g = Eigen::VectorXd::Zero(m);
+      mult_lo = Eigen::VectorXd::Zero(n);
+      mult_hi = Eigen::VectorXd::Zero(n);
+    }
+    Eigen::VectorXd x = f_prev.size() == n ? f_prev : Eigen::VectorXd::Zero(n);
+    double obj = 0;
+    const ApplicationReturnStatus st =
+        ip->solve(prob, x.data(), nullptr, &obj, mult_g.data(), mult_lo.data(), mult_hi.data(), &T);
+    ip->free(prob);
+    if (!(st == Solve_Succeeded || st == Solved_To_Acceptable_Level) || !x.allFinite()) return false;
+    f = x;
+    ipopt_warm = true;
+    return true;
+  }
+
+  int ny() const { return 2 * nq + 2 * nm; }
+
+  void desired(double t, Eigen::VectorXd& q, Eigen::VectorXd& u) const {
+    q.resize(nq);
+    u.resize(nq);
+    for (int i = 0; i < nq; ++i) {
+      q[i] = P.q_desired[i] ? P.q_desired[i]->value(t) : model.coordinates[i].default_value;
+      u[i] = P.u_desired[i] ? P.u_desired[i]->value(t) : 0.0;
+    }
+  }
+
+  // musculotendon lengths and lengthening speeds at (q, u)
+  void muscle_lengths(const Eigen::VectorXd& q, const Eigen::VectorXd& u, Eigen::VectorXd& L, Eigen::VectorXd& V) {
+    forward_kinematics(model, ws, q);
+    compute_ground_subspaces(model, ws, q);
+    L.resize(nm);
+    V.resize(nm);
+    for (int k = 0; k < nm; ++k) {
+      const Force& f = model.forces[so.actuators[actuator_of_muscle[k]]];
+      compute_path(model, ws, q, f.path, path);
+      path_length_gradient(model, ws, q, f.path, path, col);
+      L[k] = path.length;
+      V[k] = col.dot(u);
+    }
+  }
+
+  bool over_budget() const {
+    return O.time_budget_s > 0 &&
+           std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() > O.time_budget_s;
+  }
+
+  // muscle states held (or along the window's kinematics) under constant controls x
+  void settle(Eigen::VectorXd& y, const std::vector<MuscleWindow>& w, const Eigen::VectorXd& x) {
+    for (int k = 0; k < nm; ++k) {
+      double ym[2] = {y[2 * nq + 2 * k], y[2 * nq + 2 * k + 1]};
+      predict_muscle_force(mm[k], w[k], x[actuator_of_muscle[k]], ym, O.predictor_accuracy, O.predictor_max_step);
+      y[2 * nq + 2 * k] = ym[0];
+      y[2 * nq + 2 * k + 1] = ym[1];
+    }
+  }
+
+  std::vector<MuscleWindow> held_windows(double t, double dt, const Eigen::VectorXd& q, const Eigen::VectorXd& u) {
+    Eigen::VectorXd L, V;
+    muscle_lengths(q, u, L, V);
+    std::vector<MuscleWindow> w(nm);
+    for (int k = 0; k < nm; ++k) w[k] = {t, t + dt, L[k], 0.0, L[k], 0.0};
+    return w;
+  }
+
+  struct Window {
+    double t0 = 0, t1 = 0;
+    Eigen::VectorXd q1, u1;  // predicted kinematics at t1
+    std::vector<MuscleWindow> mw;
+  };
+
+  Window make_window(double t, double T, const Eigen::VectorXd& y) {
+    Window W;
+    W.t0 = t;
+    W.t1 = t + T;
+    Eigen::VectorXd qd0, ud0, qd1, ud1;
+    desired(t, qd0, ud0);
+    desired(W.t1, qd1, ud1);
+    const Eigen::VectorXd q = y.head(nq), u = y.segment(nq, nq);
+    W.q1 = qd1 + (q - qd0);
+    W.u1 = ud1 + (u - ud0);
+    Eigen::VectorXd L0, V0, L1, V1;
+    muscle_lengths(q, u, L0, V0);
+    muscle_lengths(W.q1, W.u1, L1, V1);
+    W.mw.resize(nm);
+    for (int k = 0; k < nm; ++k) W.mw[k] = {W.t0, W.t1, L0[k], V0[k], L1[k], V1[k]};
+    return W;
+  }
+
+  // the force of actuator j at the window's end under control x held over the window
+  double predicted_force(const Window& W, const Eigen::VectorXd& y, int j, double x, double* state_out = nullptr) {
+    const int k = muscle_of_actuator[j];
+    if (k < 0) return x * model.forces[so.actuators[j]].optimal_force;
+    double ym[2] = {y[2 * nq + 2 * k], y[2 * nq + 2 * k + 1]};
+    const double f = predict_muscle_force(mm[k], W.mw[k], x, ym, O.predictor_accuracy, O.predictor_max_step);
+    if (state_out) {
+      state_out[0] = ym[0];
+      state_out[1] = ym[1];
+    }
+    return f;
+  }
+
+  // CMC::computeControls over [t, t + T] from state y; false when the window was infeasible
+  // (the controls are then the relaxed solution's), with the reason in `why`
+  bool compute_controls(double t, double T, const Eigen::VectorXd& y, Eigen::VectorXd& x, std::string& why) {
+    Window W = make_window(t, T, y);
+    const Eigen::VectorXd q = y.head(nq), u = y.segment(nq, nq);
+    Eigen::VectorXd qd0, ud0;
+    desired(t, qd0, ud0);
+
+    // position errors and desired accelerations of the tracked coordinates
+    const int nt = static_cast<int>(P.joint_tasks.size());
+    Eigen::VectorXd perr(nt), a_des(nt);
+    for (int k = 0; k < nt; ++k) {
+      const CmcJointTask& task = P.joint_tasks[k];
+      const int c = task.coordinate;
+      perr[k] = qd0[c] - q[c];
+      const double udd = P.udot_desired[c] ? P.udot_desired[c]->value(W.t1) : 0.0;
+      a_des[k] = task.ka * udd + task.kv * (ud0[c] - u[c]) + task.kp * perr[k];
+    }
+    {
+      const Eigen::Index r = R.error_time.size();
+      R.error_time.conservativeResize(r + 1);
+      R.error_time[r] = t;
+      R.position_errors.conservativeResize(r + 1, nt);
+      R.position_errors.row(r) = perr.transpose();
+    }
+
+    // control bounds and the force bounds they give
+    Eigen::VectorXd xmin = xmin_default, xmax = xmax_default;
+    if (P.control_bounds) P.control_bounds(t, xmin, xmax);
+    Eigen::VectorXd fmin(na), fmax(na);
+    std::vector<std::array<double, 2>> state_at_max(na);
+    for (int j = 0; j < na; ++j) {
+      fmin[j] = predicted_force(W, y, j, xmin[j]);
+      fmax[j] = predicted_force(W, y, j, xmax[j], state_at_max[j].data());
+    }
+    for (int j = 0; j < na; ++j)
+      if (fmax[j] - fmin[j] < 1.0) {
+        xmax[j] = xmin[j];  // as CMC: a muscle that cannot change its force takes its least control
+        fmax[j] = fmin[j];
+      }
+
+    // the optimization target at the window's end: accelerations linear in the forces
+    forward_kinematics(model, ws, W.q1);
+    compute_ground_subspaces(model, ws, W.q1);
+    const int nf = static_cast<int>(so.free_coordinates.size());
+    Eigen::MatrixXd G(nf, na);  // generalized forces per unit of x (x = f / F)
+    Eigen::VectorXd F(na), S(na);
+    for (int j = 0; j < na; ++j) {
+      const Force& f = model.forces[so.actuators[j]];
+      const int k = muscle_of_actuator[j];
+      if (k >= 0) {
+        compute_path(model, ws, W.q1, f.path, path);
+        path_length_gradient(model, ws, W.q1, f.path, path, col);
+        double Fj = rigid_tendon_fiber(mm[k], path.length, col.dot(W.u1), 1.0).active_force;
+        if (std::abs(Fj) < 1e-12) Fj = 1e-12;
+        F[j] = Fj;
+        S[j] = f.max_isometric_force;
+        col *= -Fj;
+      } else {
+        actuator_generalized_force(model, ws, f, col);  // per unit control = optimal force
+        F[j] = f.optimal_force;
+        S[j] = f.optimal_force;
+      }
+      for (int r = 0; r < nf; ++r) G(r, j) = col[so.free_coordinates[r]];
+    }
+    Eigen::VectorXd tau_passive = Eigen::VectorXd::Zero(nq);
+    for (int p : so.passive) {
+      const Force& f = model.forces[p];
+      tau_passive[f.coordinate] += coordinate_limit_force(model, f, W.q1[f.coordinate], W.u1[f.coordinate]);
+    }
+    std::vector<Vec6>* fe = nullptr;
+    if (P.loads) {
+      for (auto& v : fext) v.setZero();
+      P.loads(W.t1, ws, fext);
+      fe = &fext;
+    }
+    const Eigen::VectorXd h = rnea(model, ws, W.q1, W.u1, Eigen::VectorXd::Zero(nq), fe) - tau_passive;
+    const Eigen::MatrixXd& M = crba(model, ws, W.q1);
+    Eigen::MatrixXd Mff(nf, nf);
+    Eigen::VectorXd hf(nf);
+    for (int a = 0; a < nf; ++a) {
+      hf[a] = h[so.free_coordinates[a]];
+      for (int b = 0; b < nf; ++b) Mff(a, b) = M(so.free_coordinates[a], so.free_coordinates[b]);
+    }
+    const Eigen::LDLT<Eigen::MatrixXd> Mldlt(Mff);
+    const Eigen::MatrixXd MinvG = Mldlt.solve(G);
+    const Eigen::VectorXd Minvh = Mldlt.solve(hf);
+    // task rows: q̈_k = (M⁻¹G x − M⁻¹h)_k = q̈*_k
+    Eigen::MatrixXd A(nt, na);
+    Eigen::VectorXd b(nt);
+    for (int k = 0; k < nt; ++k) {
+      const int r = free_index[P.joint_tasks[k].coordinate];
+      if (r < 0) throw InputError(model.file, 0, "CMC task '" + P.joint_tasks[k].name + "' tracks a locked coordinate");
+      A.row(k) = MinvG.row(r);
+      b[k] = a_des[k] + Minvh[r];
+    }
+    Eigen::VectorXd lo(na), hi(na);
+    for (int j = 0; j < na; ++j) {
+      lo[j] = std::min(fmin[j], fmax[j]) / F[j];
+      hi[j] = std::max(fmin[j], fmax[j]) / F[j];
+      if (F[j] < 0) std::swap(lo[j], hi[j]);
+    }
+    // MuscleStateTrackingTask: OpenSim's gradient term -2 w (a_target − a) on the muscle's force,
+    // a at the window's end as the last predictor run (maximum control) left it
+    Eigen::VectorXd shift = Eigen::VectorXd::Zero(na);
+    for (const CmcActivationTask& task : P.activation_tasks) {
+      const int j = task.actuator;
+      const double err = task.target->value(W.t1) - state_at_max[j][0];
+      shift[j] += err * task.weight * F[j];  // min Σ x² − 2 err w F x_j: x_j pulled toward this
+    }
+
+    bool feasible = true;
+    Eigen::VectorXd xs;
+    bool solved = false;
+    if (O.use_fast_target && O.fast_solver == CmcOptions::FastSolver::OpenSimIpopt) {
+      Eigen::VectorXd w(nt), linear(na), f;
+      for (int k = 0; k < nt; ++k) w[k] = P.joint_tasks[k].weight;
+      for (int j = 0; j < na; ++j) linear[j] = -2 * shift[j] / F[j];  // −2 w err on the task's muscle
+      if (solve_fast_ipopt(A, b, w, F, lo, hi, linear, f)) {
+        xs = f.cwiseQuotient(F);
+        solved = true;
+      }
+    }
+    if (solved) {
+    } else if (O.use_fast_target) {
+      StaticOptimizationProblem qp;
+      qp.A = A;
+      qp.b = b - A * shift;
+      qp.lower = lo - shift;
+      qp.upper = hi - shift;
+      const double tol = 1e-6 * std::max(1.0, b.lpNorm<Eigen::Infinity>());
+      StaticOptimizationFrameResult r = solve_static_optimization_qp(qp, tol, 500);
+      xs = r.x + shift;
+      if (!r.ok()) {
+        feasible = false;
+        why = "the desired accelerations are out of reach within the force bounds (" + r.message + ")";
+        if (!O.stop_on_infeasible) {
+          // relax the bounds of the actuators that are not muscles (reserves, residuals)
+          for (int relax = 0; relax < 6 && !r.ok(); ++relax) {
+            for (int j = 0; j < na; ++j)
+              if (muscle_of_actuator[j] < 0) {
+                qp.lower[j] = qp.lower[j] * 10 - 1;
+                qp.upper[j] = qp.upper[j] * 10 + 1;
+                xmin[j] = std::min(xmin[j], qp.lower[j] * F[j] / model.forces[so.actuators[j]].optimal_force);
+                xmax[j] = std::max(xmax[j], qp.upper[j] * F[j] / model.forces[so.actuators[j]].optimal_force);
+              }
+            r = solve_static_optimization_qp(qp, tol, 500);
+          }
+          xs = r.x + shift;
+        }
+      }
+    } else {
+      // min Σ w_k (A_k x − b_k)² + Σ (F_j x_j / S_j)²  within the bounds
+      Eigen::VectorXd w(nt);
+      for (int k = 0; k < nt; ++k) w[k] = P.joint_tasks[k].weight;
+      Eigen::MatrixXd H = 2 * A.transpose() * w.asDiagonal() * A;
+      Eigen::VectorXd g = -2 * A.transpose() * w.asDiagonal() * b;
+      for (int j = 0; j < na; ++j) H(j, j) += 2 * (F[j] / S[j]) * (F[j] / S[j]);
+      g -= 2 * shift;
+      xs = box_qp(H, g, lo, hi);
+    }
+    const Eigen::VectorXd f_star = xs.cwiseProduct(F);
+    f_prev = f_star;  // OpenSim's optimizer starts the next window from these forces
+
+    // excitations: the control whose predicted force at the window's end is f*
+    x.resize(na);
+    for (int j = 0; j < na; ++j) {
+      if (xmax[j] == xmin[j]) {
+        x[j] = xmin[j];
+        continue;
+      }
+      auto g = [&](double xc) { return predicted_force(W, y, j, xc) - f_star[j]; };
+      x[j] = brent_root(g, xmin[j], xmax[j], O.root_tolerance);
+    }
+    return feasible;
+  }
+
+  // ---- the simulation over one window ----
+
+  double control_at(int j, double t) const {
+    if (muscle_of_actuator[j] >= 0) return x_now[j];
+    const double h = win_t1 - win_t0;
+    const double s = h > 0 ? std::clamp((t - win_t0) / h, 0.0, 1.0) : 1.0;
+    return x_prev[j] + s * (x_now[j] - x_prev[j]);
+  }
+
+  // what depends on q alone, kept for the last q (CVODE's difference-quotient Jacobian
+  // perturbs one state at a time: only the q columns need new paths)
+  struct QCache {
+    Eigen::VectorXd q;
+    Eigen::VectorXd L;      // per muscle: musculotendon length
+    Eigen::MatrixXd dL;     // nq x muscles: dL/dq
+    Eigen::MatrixXd unit;   // nq x actuators: generalized force per unit control (non-muscles)
+    Eigen::MatrixXd Mff;    // free-coordinate mass matrix
+    Eigen::LDLT<Eigen::MatrixXd> Mldlt;
+  } qc;
+
+  void update_q_cache(const Eigen::VectorXd& q) {
+    if (qc.q.size() == q.size() && qc.q == q) return;
+    qc.q = q;
+    forward_kinematics(model, ws, q);
+    compute_ground_subspaces(model, ws, q);
+    qc.L.resize(nm);
+    qc.dL.resize(nq, nm);
+    qc.unit = Eigen::MatrixXd::Zero(nq, na);
+    for (int j = 0; j < na; ++j) {
+      const Force& f = model.forces[so.actuators[j]];
+      const int k = muscle_of_actuator[j];
+      if (k >= 0) {
+        compute_path(model, ws, q, f.path, path);
+        path_length_gradient(model, ws, q, f.path, path, col);
+        qc.L[k] = path.length;
+        qc.dL.col(k) = col;
+      } else {
+        actuator_generalized_force(model, ws, f, col);
+        qc.unit.col(j) = col;
+      }
+    }
+    const Eigen::MatrixXd& M = crba(model, ws, q);
+    const int nf = static_cast<int>(so.free_coordinates.size());
+    qc.Mff.resize(nf, nf);
+    for (int a = 0; a < nf; ++a)
+      for (int b = 0; b < nf; ++b) qc.Mff(a, b) = M(so.free_coordinates[a], so.free_coordinates[b]);
+    qc.Mldlt.compute(qc.Mff);
+  }
+
+  Eigen::VectorXd tau_, h_, qdd_f_, rf_;
+  void rhs(double t, const Eigen::VectorXd& y, Eigen::VectorXd& ydot, Eigen::VectorXd* actuation = nullptr) {
+    const Eigen::VectorXd q = y.head(nq), u = y.segment(nq, nq);
+    ydot.resize(ny());
+    update_q_cache(q);
+    tau_ = Eigen::VectorXd::Zero(nq);
+    if (actuation) actuation->resize(na);
+    for (int j = 0; j < na; ++j) {
+      const int k = muscle_of_actuator[j];
+      const double xj = control_at(j, t);
+      if (k >= 0) {
+        const double a = y[2 * nq + 2 * k], l = y[2 * nq + 2 * k + 1];
+        const ElasticTendonFiber fib = thelen_elastic_tendon_fiber(mm[k], qc.L[k], a, l);
+        tau_ -= fib.tendon_force * qc.dL.col(k);
+        ydot[2 * nq + 2 * k] = activation_rate(mm[k], xj, a);
+        ydot[2 * nq + 2 * k + 1] = fib.fiber_velocity;
+        if (actuation) (*actuation)[j] = fib.tendon_force;
+      } else {
+        tau_ += xj * qc.unit.col(j);
+        if (actuation) (*actuation)[j] = xj * model.forces[so.actuators[j]].optimal_force;
+      }
+    }
+    for (int p : so.passive) {
+      const Force& f = model.forces[p];
+      tau_[f.coordinate] += coordinate_limit_force(model, f, q[f.coordinate], u[f.coordinate]);
+    }
+    std::vector<Vec6>* fe = nullptr;
+    if (P.loads) {
+      forward_kinematics(model, ws, q);
+      for (auto& v : fext) v.setZero();
+      P.loads(t, ws, fext);
+      fe = &fext;
+    }
+    h_ = rnea(model, ws, q, u, Eigen::VectorXd::Zero(nq), fe);
+    const int nf = static_cast<int>(so.free_coordinates.size());
+    rf_.resize(nf);
+    for (int a = 0; a < nf; ++a) rf_[a] = tau_[so.free_coordinates[a]] - h_[so.free_coordinates[a]];
+    qdd_f_ = qc.Mldlt.solve(rf_);
+    ydot.head(nq) = u;
+    ydot.segment(nq, nq).setZero();
+    for (int a = 0; a < nf; ++a) ydot[nq + so.free_coordinates[a]] = qdd_f_[a];
+  }
+
+  void record(double t, const Eigen::VectorXd& y) {
+    const Eigen::Index r = R.state_time.size();
+    R.state_time.conservativeResize(r + 1);
+    R.state_time[r] = t;
+    R.states.conservativeResize(r + 1, ny());
+    R.states.row(r) = y.transpose();
+    Eigen::VectorXd ydot, act;
+    rhs(t, y, ydot, &act);
+    Eigen::VectorXd ctl(na);
+    for (int j = 0; j < na; ++j) ctl[j] = control_at(j, t);
+    R.control_time.conservativeResize(r + 1);
+    R.control_time[r] = t;
+    R.controls.conservativeResize(r + 1, na);
+    R.controls.row(r) = ctl.transpose();
+    R.force_time.conservativeResize(r + 1);
+    R.force_time[r] = t;
+    R.forces.conservativeResize(r + 1, na);
+    R.forces.row(r) = act.transpose();
+  }
+
+  void fail(double t, const std::string& why) { R.failures.push_back({t, why}); }
+
+  void run() {
+    start = std::chrono::steady_clock::now();
+    if (static_cast<int>(P.q_desired.size()) != nq || static_cast<int>(P.u_desired.size()) != nq ||
+        static_cast<int>(P.udot_desired.size()) != nq)
+      throw std::invalid_argument("CmcProblem: desired functions must be given per model coordinate");
+    double ti = P.initial_time;
+    const double T = O.time_window;
+
+    // initial state: desired kinematics, default activations, fibers in equilibrium
+    Eigen::VectorXd y(ny());
+    {
+      Eigen::VectorXd q0, u0, L, V;
+      desired(ti, q0, u0);
+      y.head(nq) = q0;
+      y.segment(nq, nq) = u0;
+      muscle_lengths(q0, u0, L, V);
+      for (int k = 0; k < nm; ++k) {
+        const Force& f = model.forces[so.actuators[actuator_of_muscle[k]]];
+        const auto it = f.properties.find("default_activation");
+        double a0 = 0.05;
+        if (it != f.properties.end()) a0 = std::atof(it->second.c_str());
+        y[2 * nq + 2 * k] = a0;
+        const auto lit = f.properties.find("default_fiber_length");
+        double l0 = lit != f.properties.end() ? std::atof(lit->second.c_str()) : mm[k].optimal_fiber_length;
+        if (O.equilibrate_muscles) l0 = thelen_equilibrium_fiber_length(mm[k], L[k], a0);
+        y[2 * nq + 2 * k + 1] = l0;
+      }
+    }
+
+    // CMC::computeInitialStates
+    std::string why;
+    if (nm > 0) {
+      const Eigen::VectorXd q0 = y.head(nq), u0 = y.segment(nq, nq);
+      const Eigen::VectorXd x001 = Eigen::VectorXd::Constant(na, 0.01);
+      const auto held = held_windows(ti, 0.2, q0, u0);
+      settle(y, held, x001);
+      settle(y, held, x001);
+      const double T0 = 0.030;
+      Eigen::VectorXd xi;
+      for (int i = 0; i < 2; ++i) {
+        if (!compute_controls(ti, T0, y, xi, why)) fail(ti, why);
+        if (i < 1) {
+          settle(y, held, xi);
+          y.head(nq) = q0;
+          y.segment(nq, nq) = u0;
+        }
+      }
+      const Window W = make_window(ti, T0, y);
+      settle(y, W.mw, xi);
+      y.head(nq) = W.q1;
+      y.segment(nq, nq) = W.u1;
+      ti += T0;
+      x_prev = x_now = xi;
+    } else {
+      Eigen::VectorXd xi;
+      if (!compute_controls(ti, 1e-8, y, xi, why)) fail(ti, why);
+      x_prev = x_now = xi;
+    }
+
+    // the window loop
+    CvodeIntegrator::Options io;
+    io.relative_tolerance = O.integrator_tolerance;
+    io.absolute_tolerance = O.integrator_tolerance * 1e-1;
+    io.max_step = O.max_step;
+    io.min_step = O.min_step;
+    io.max_steps = O.max_steps;
+    CvodeIntegrator integ(ny(), [this](double t, const Eigen::VectorXd& yy, Eigen::VectorXd& yd) { rhs(t, yy, yd); }, io);
+    const double t_final = P.final_time - T - 1e-12;
+    double t = ti;
+    win_t0 = win_t1 = t;
+    record(t, y);
+    while (t < t_final - 1e-10) {
+      if (over_budget()) {
+        R.status = CmcResult::Status::Stopped;
+        R.message = "the time budget of " + std::to_string(O.time_budget_s) + " s ran out at t = " + std::to_string(t);
+        fail(t, R.message);
+        break;
+      }
+      const double t1 = std::min(t + T, t_final);
+      Eigen::VectorXd x;
+      const bool feasible = compute_controls(t, T, y, x, why);
+      if (!feasible) {
+        fail(t, why);
+        if (O.stop_on_infeasible) {
+          R.status = CmcResult::Status::Stopped;
+          R.message = "stopped at t = " + std::to_string(t) + ": " + why;
+          break;
+        }
+      }
+      x_prev = x_now;
+      x_now = x;
+      win_t0 = t;
+      win_t1 = t + T;
+      integ.reset(t, y);
+      std::string msg;
+      const bool ok = integ.advance(t1, [&](double ts, const Eigen::VectorXd& ys) { record(ts, ys); }, &msg,
+                                    &R.integrator_steps);
+      ++R.windows;
+      if (!ok) {
+        R.status = CmcResult::Status::Failure;
+        R.message = msg;
+        fail(integ.time(), msg);
+        break;
+      }
+      y = integ.state();
+      t = integ.time();
+      if (!y.allFinite()) {
+        R.status = CmcResult::Status::Failure;
+        R.message = "the state is not finite at t = " + std::to_string(t);
+        fail(t, R.message);
+        break;
+      }
+    }
+    R.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  }
+};
+
+}  // namespace
+
+CmcResult run_computed_muscle_control(const CmcProblem& problem, const CmcOptions& options) {
+  const std::string why = options.validate();
+  if (!why.empty()) throw std::invalid_argument("CmcOptions: " + why);
+  if (!problem.model) throw std::invalid_argument("CmcProblem: no model");
+  Runner r(problem, options);
+  r.run();
+  return std::move(r.R);
+}
+
+}  // namespace cohort

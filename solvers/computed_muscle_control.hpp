@@ -1,0 +1,199 @@
+#pragma once
+// Computed muscle control as OpenSim 4.x's CMCTool runs it (OpenSim/Tools/CMCTool.cpp, CMC.cpp,
+// CMC_Joint.cpp, ActuatorForceTarget(Fast).cpp, VectorFunctionForActuators.cpp,
+// OpenSim/Simulation/Model/CMCActuatorSubsystem.cpp, OpenSim/Common/RootSolver.cpp).
+//
+// Per window [t, t + T] (T = cmc_time_window), from the simulated state (q, q̇, muscle states):
+//  1. corrections δq = q − q_exp(t), δq̇ = q̇ − q̇_exp(t); the kinematics the window's actuator
+//     predictor follows are q_exp(t') + δq, q̇_exp(t') + δq̇ (CMCActuatorSubsystem);
+//  2. desired accelerations of every tracked coordinate (CMC_Joint::computeDesiredAccelerations)
+//       q̈* = ka q̈_exp(t + T) + kv (q̇_exp(t) − q̇(t)) + kp (q_exp(t) − q(t));
+//  3. force bounds: each actuator's force at t + T under its minimum and maximum control held
+//     over the window (muscles: activation and fiber-length dynamics integrated along the
+//     prescribed kinematics; others: control × optimal force);
+//  4. static optimization at t + T (the predicted kinematics, actuations overriding the actuators):
+//     fast target (use_fast_optimization_target): min Σ (f_j / F_j)² s.t. q̈_k(f) = q̈*_k on the
+//     tracked coordinates, F_j the muscle's rigid-tendon active force at full activation or the
+//     actuator's optimal force; slow target: min Σ w_k (q̈_k(f) − q̈*_k)² + Σ (f_j / S_j)²,
+//     S_j the maximum isometric force or the optimal force (getStress);
+//     a MuscleStateTrackingTask adds OpenSim's gradient term −2 w (a_target − a) on its muscle
+//     (the objective term itself is constant in the forces, as ActuatorForceTargetFast has it);
+//  5. excitations: per actuator, the control in [min, max] whose predicted force at t + T equals
+//     the optimal force (OpenSim's RootSolver: Brent's method, tolerance 4e-3 on the control);
+//  6. the full state integrated over the window with CVODE (BDF): muscle excitations constant
+//     over the window (CMC's step controls), other actuators' controls linear between windows.
+// Before the first window, CMC's computeInitialStates: muscle states settled twice for 0.2 s
+// at control 0.01 with the kinematics held at t0, controls computed twice over a 0.03 s window
+// (settling again after the first), and the state predicted to t0 + 0.03, where tracking starts.
+//
+// Failure is data: a window whose static optimization cannot reach the desired accelerations
+// within the force bounds is recorded (time, reason); with `stop_on_infeasible` the run ends
+// there with the rows it has, else the window goes on with the least-squares compromise. A
+// wall-clock budget ends a run the same way.
+#include <Eigen/Core>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "model/function.hpp"
+#include "model/muscle.hpp"
+#include "model/workspace.hpp"
+
+namespace cohort {
+
+/// One active component of a CMC_Joint task: a coordinate tracked with its gains.
+struct CmcJointTask {
+  std::string name;
+  int coordinate = -1;
+  double kp = 100, kv = 20, ka = 1, weight = 1;
+};
+
+/// MuscleStateTrackingTask on a muscle's activation (EMG-driven CMC).
+struct CmcActivationTask {
+  std::string name;  ///< "<muscle>.activation"
+  int actuator = -1; ///< index into CmcProblem's actuator list
+  double weight = 1;
+  FunctionPtr target;  ///< target activation over time
+};
+
+/// What CMC tracks, on a model.
+struct CmcProblem {
+  const Model* model = nullptr;
+  /// Desired coordinates, speeds and accelerations, per model coordinate (time functions:
+  /// OpenSim's qSet, uSet and uDotSet GCV splines).
+  std::vector<FunctionPtr> q_desired, u_desired, udot_desired;
+  std::vector<CmcJointTask> joint_tasks;
+  std::vector<CmcActivationTask> activation_tasks;
+  double initial_time = 0, final_time = 1;
+  /// Optional time-varying control bounds (ControlSet constraints): fills lower/upper per
+  /// actuator (already holding the defaults) at time t.
+  std::function<void(double t, Eigen::VectorXd& lower, Eigen::VectorXd& upper)> control_bounds;
+  /// Optional external loads at time t (poses of the state in ws): spatial forces per body.
+  std::function<void(double t, const Workspace& ws, std::vector<Vec6>& f_ext)> loads;
+};
+
+struct CmcOptions {
+  /// The window T (s), OpenSim's cmc_time_window. Default 0.01.
+  double time_window = 0.01;
+  /// Desired accelerations as equality constraints (true, default) or weighted objective terms.
+  bool use_fast_target = true;
+  /// How the fast target is solved: exactly (the dense QP of static_optimization.hpp; default,
+  /// fast), or as OpenSim does (Ipopt with L-BFGS to `optimizer_tolerance`, warm started from
+  /// the previous window: OpenSim's results carry that loose optimum; about 10× slower). A
+  /// window where Ipopt fails (or a process without Ipopt) takes the exact QP.
+  enum class FastSolver { OpenSimIpopt, ExactQP };
+  FastSolver fast_solver = FastSolver::ExactQP;
+  /// optimization_convergence_tolerance and optimizer_max_iterations of the setup
+  /// (defaults 1e-4, 100).
+  double optimizer_tolerance = 1e-4;
+  int optimizer_max_iterations = 100;
+  /// Muscle fiber lengths at their static equilibrium at the start (solve_for_equilibrium_for_
+  /// auxiliary_states). Default true.
+  bool equilibrate_muscles = true;
+  /// CVODE of the simulation: relative and absolute tolerance (integrator_error_tolerance),
+  /// step bounds (s) and the step limit per window. Defaults: OpenSim's CMCTool defaults.
+  double integrator_tolerance = 1e-5;
+  double max_step = 1, min_step = 1e-8;
+  int max_steps = 20000;
+  /// The actuator predictor's adaptive Runge-Kutta: accuracy and largest step (s).
+  /// Defaults OpenSim's (5e-6, 1e-3).
+  double predictor_accuracy = 5e-6, predictor_max_step = 1e-3;
+  /// The root solver's tolerance on each control. Default OpenSim's 4e-3.
+  double root_tolerance = 4e-3;
+  /// true: an infeasible window ends the run with what it has; false (default): go on with the
+  /// closest forces within the bounds (the reserves take what they can).
+  bool stop_on_infeasible = false;
+  /// Wall-clock budget (s) of a run; <= 0: none. Default 600.
+  double time_budget_s = 600;
+  /// Empty when valid, else why not.
+  std::string validate() const;
+};
+
+/// A window CMC could not solve as asked.
+struct CmcFailure {
+  double time = 0;
+  std::string reason;
+};
+
+struct CmcResult {
+  enum class Status { Success, Stopped, Failure };
+  Status status = Status::Success;
+  std::string message;
+  /// Actuators in ForceSet order (force indices): muscles and CoordinateActuator /
+  /// PointActuator / TorqueActuator.
+  std::vector<int> actuators;
+  std::vector<bool> is_muscle;
+  /// The simulated states at every integrator step: columns q (nq), q̇ (nq), then per muscle
+  /// activation and fiber length, labelled with OpenSim 4 state paths.
+  std::vector<std::string> state_labels;
+  Eigen::VectorXd state_time;
+  Eigen::MatrixXd states;
+  /// Per window end: the controls (actuators' order) and the actuation forces reached at the
+  /// start of each window (tendon force / control × optimal force).
+  Eigen::VectorXd control_time;
+  Eigen::MatrixXd controls;
+  Eigen::VectorXd force_time;
+  Eigen::MatrixXd forces;
+  /// Position errors q_exp − q of the joint tasks at each window start.
+  Eigen::VectorXd error_time;
+  Eigen::MatrixXd position_errors;
+  std::vector<CmcFailure> failures;
+  int windows = 0;
+  long integrator_steps = 0;
+  double seconds = 0;
+  bool ok() const { return status == Status::Success; }
+};
+
+/// Runs CMC on `problem`. Never throws for numerical trouble (status and failures say);
+/// std::invalid_argument on invalid options, InputError on a force element it cannot model.
+CmcResult run_computed_muscle_control(const CmcProblem& problem, const CmcOptions& options = {});
+
+// ---------------------------------------------------------------------------------------------
+// Pieces exposed for tests
+
+/// One Thelen muscle over one window with its musculotendon length given as a cubic Hermite
+/// between (l0, v0) at t0 and (l1, v1) at t1, under constant excitation: activation and fiber
+/// length integrated by an adaptive Runge-Kutta-Merson (Simbody's RungeKuttaMersonIntegrator
+/// error estimate), largest step max_step. `y` = [activation, fiber length] in and out.
+/// Returns the tendon force at t1 (N).
+struct MuscleWindow {
+  double t0 = 0, t1 = 0, l0 = 0, v0 = 0, l1 = 0, v1 = 0;
+  double length(double t) const;
+};
+double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double excitation, double y[2],
+                            double accuracy = 5e-6, double max_step = 1e-3, int* steps = nullptr);
+
+/// OpenSim's RootSolver on one scalar function: Brent's zeroin of f on [a, b] to tolerance tol
+/// in x (f(a) and f(b) are evaluated first; without a sign change it ends at an end).
+double brent_root(const std::function<double(double)>& f, double a, double b, double tol, int* evaluations = nullptr);
+
+/// A stiff ODE integrator (CVODE BDF, dense Newton with difference-quotient Jacobian) on
+/// ẏ = f(t, y). One per thread; it owns its SUNDIALS context.
+class CvodeIntegrator {
+ public:
+  using Rhs = std::function<void(double t, const Eigen::VectorXd& y, Eigen::VectorXd& ydot)>;
+  struct Options {
+    double relative_tolerance = 1e-6, absolute_tolerance = 1e-8;
+    double max_step = 0, min_step = 0;  ///< 0: none
+    int max_steps = 20000;              ///< per advance
+  };
+  CvodeIntegrator(int n, Rhs rhs, const Options& options);
+  ~CvodeIntegrator();
+  CvodeIntegrator(const CvodeIntegrator&) = delete;
+  CvodeIntegrator& operator=(const CvodeIntegrator&) = delete;
+  /// Restarts at t0 from y0 (needed after a discontinuity of the right-hand side).
+  void reset(double t0, const Eigen::VectorXd& y0);
+  /// Integrates to t_end; `on_step` (may be empty) sees every internal step (t, y).
+  /// false with `message` on failure (the state is that of the last good step).
+  bool advance(double t_end, const std::function<void(double, const Eigen::VectorXd&)>& on_step,
+               std::string* message = nullptr, long* steps = nullptr);
+  double time() const;
+  const Eigen::VectorXd& state() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace cohort
