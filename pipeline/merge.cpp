@@ -104,11 +104,34 @@ MergeSummary merge_databases(const std::string& db_path, const std::vector<std::
             ++sum.trial_runs_skipped;
             continue;
           }
-          // a trial has one result per parameter set: a done result replaces a failed one
+          // a trial has one result per parameter set. For the same inputs a done result replaces a
+          // failed one (the rerun of a failed trial) and a failure never replaces a done result
+          // (an older shard merged again after the rerun's); otherwise the newer result wins
+          {
+            const std::string t_status = one(db, fmt::format("SELECT status FROM trial_run WHERE trial_id = {} AND parameter_set_id = {} "
+                                                             "ORDER BY id DESC LIMIT 1", trial, ps));
+            if (!t_status.empty()) {
+              const std::string cond = fmt::format("trial_id = {} AND parameter_set_id = {}", trial, ps);
+              const std::string t_inputs = one(db, "SELECT inputs_sha256 FROM trial_run WHERE " + cond + " ORDER BY id DESC LIMIT 1");
+              const std::string t_finished = one(db, "SELECT finished FROM trial_run WHERE " + cond + " ORDER BY id DESC LIMIT 1");
+              auto col = [&](int c) { return sqlite3_column_text(q, c) ? std::string(reinterpret_cast<const char*>(sqlite3_column_text(q, c))) : std::string(); };
+              const std::string s_status = col(5), s_inputs = col(4), s_finished = col(9);
+              bool take;
+              if (s_inputs == t_inputs && t_status == "done" && s_status == "failed") take = false;
+              else if (s_inputs == t_inputs && t_status == "failed" && s_status == "done") take = true;
+              // finished times have a resolution of one second: on a tie, a done result wins
+              else take = s_finished > t_finished || (s_finished == t_finished && s_status == "done" && t_status != "done");
+              if (!take) {
+                ++sum.trial_runs_skipped;
+                continue;
+              }
+            }
+          }
           exec(db, fmt::format("DELETE FROM series WHERE trial_run_id IN (SELECT id FROM trial_run WHERE trial_id = {0} AND parameter_set_id = {1});"
                                "DELETE FROM quality WHERE trial_run_id IN (SELECT id FROM trial_run WHERE trial_id = {0} AND parameter_set_id = {1});"
                                "DELETE FROM stage_result WHERE trial_run_id IN (SELECT id FROM trial_run WHERE trial_id = {0} AND parameter_set_id = {1});"
                                "DELETE FROM emg_validation WHERE trial_run_id IN (SELECT id FROM trial_run WHERE trial_id = {0} AND parameter_set_id = {1});"
+                               "DELETE FROM choice WHERE trial_run_id IN (SELECT id FROM trial_run WHERE trial_id = {0} AND parameter_set_id = {1});"
                                "DELETE FROM trial_run WHERE trial_id = {0} AND parameter_set_id = {1}",
                                trial, ps));
           exec(db, fmt::format("INSERT INTO trial_run(trial_id, run_id, parameter_set_id, inputs_sha256, status, stage, error, wall_s, finished) "
@@ -121,11 +144,13 @@ MergeSummary merge_databases(const std::string& db_path, const std::vector<std::
           ++sum.trial_runs_added;
         }
         sqlite3_finalize(q);
-        for (const char* t : {"stage_result", "quality", "emg_validation", "series"}) {
+        for (const char* t : {"stage_result", "quality", "emg_validation", "choice", "series"}) {
           const std::string cols = std::string(t) == "stage_result" ? "stage, status, iterations, wall_s, message"
                                    : std::string(t) == "quality"    ? "metric, value, threshold, pass"
-                                   : std::string(t) == "emg_validation" ? "muscle, channel, r, rmse, xcorr_max, lag_s, n"
-                                                                        : "stage, file, name, in_degrees, labels, header, rows, cols, time, data";
+                                   : std::string(t) == "emg_validation"
+                                       ? "muscle, channel, r, rmse, xcorr_max, lag_s, n, delay_s, onset_diff_s, offset_diff_s"
+                                   : std::string(t) == "choice" ? "name, value, note"
+                                                                : "stage, file, name, in_degrees, labels, header, rows, cols, time, data";
           exec(db, fmt::format("INSERT INTO {0}(trial_run_id, {1}) SELECT m.new, {1} FROM s.{0} x JOIN idmap m ON m.old = x.trial_run_id", t, cols));
         }
         exec(db, "COMMIT");

@@ -10,7 +10,7 @@ namespace cohort {
 struct MergeSummary {
   int shards = 0;
   int trial_runs_added = 0;
-  int trial_runs_skipped = 0;  ///< already in the target
+  int trial_runs_skipped = 0;  ///< already in the target, or superseded by the target's result
 };
 
 /// Merges the shards into `db` (created when absent); throws InputError naming the shard that

@@ -1,17 +1,20 @@
 // A real Slurm (issue 9): Debian's slurm-wlm and munge on localhost with a one-node
 // configuration written here; `cohort slurm --submit` runs the array and its merge job; the
-// merged database equals a run on one machine. Skipped, with the reason, only where Slurm
-// cannot start.
+// merged database equals a run on one machine. Then the rerun of a merged database's failed
+// trials (`cohort slurm --failed --submit`), and a rerun task whose cohort is killed with
+// SIGKILL mid-trial and resubmitted. Skipped, with the reason, only where Slurm cannot start.
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <thread>
+#include <vector>
 
 #include "tests/test_support.hpp"
 
@@ -120,6 +123,15 @@ class LocalSlurm {
   bool started_ = false;
 };
 
+// one Slurm for the tests of this program (started at first use, stopped at exit)
+LocalSlurm& local_slurm(std::string& why) {
+  static const fs::path dir = test::temp_dir("slurm-daemons");
+  static LocalSlurm slurm(dir);
+  static const std::string started = slurm.start();
+  why = started;
+  return slurm;
+}
+
 fs::path manifest(const fs::path& dir) {
   const auto R = test::reference_dir() / "gait10dof18musc_walk";
   std::ostringstream m;
@@ -138,8 +150,9 @@ fs::path manifest(const fs::path& dir) {
 TEST(Slurm, JobArrayAndMergeOnARealSlurm) {
   REQUIRE_REFERENCE();
   const auto dir = test::temp_dir("slurm-real");
-  LocalSlurm slurm(dir / "slurm");
-  if (const std::string why = slurm.start(); !why.empty()) GTEST_SKIP() << "Slurm cannot start here: " << why;
+  std::string why;
+  LocalSlurm& slurm = local_slurm(why);
+  if (!why.empty()) GTEST_SKIP() << "Slurm cannot start here: " << why;
   // the same experiment on one machine
   const auto ref = test::temp_dir("slurm-ref");
   ASSERT_EQ(sh(std::string(COHORT_BINARY) + " run " + manifest(ref).string() + " > " + (ref / "log.txt").string() + " 2>&1"), 0);
@@ -167,6 +180,141 @@ TEST(Slurm, JobArrayAndMergeOnARealSlurm) {
   ASSERT_EQ(sh("bash " + (dir / "exp2/out/slurm/cohort-merge.sh").string() + " > " + (dir / "merge2.txt").string() + " 2>&1"), 0)
       << slurp(dir / "merge2.txt");
   EXPECT_EQ(rows(dir / "exp2/out/results.db"), rows(ref / "out/results.db"));
+}
+
+// an experiment whose `broken` trials read a truncated copy of the marker file (3000 bytes: the
+// header and a frame; they fail at IK); fix() puts the whole file there
+fs::path broken_experiment(const fs::path& dir, const std::vector<std::string>& broken, std::vector<fs::path>* files) {
+  const auto R = test::reference_dir() / "gait10dof18musc_walk";
+  fs::create_directories(dir / "data");
+  const std::string trc = slurp(R / "subject01_walk.trc");
+  std::ostringstream m;
+  m << "[experiment]\nname = \"rerun\"\nmodel = \"" << (R / "subject01.osim").string() << "\"\noutput = \"out\"\n"
+    << "[parameters.ik]\ntask_set = \"" << (R / "IK/walk_Setup_IK.xml").string() << "\"\n";
+  for (const char* s : {"S01", "S02", "S03", "S04"}) m << "[[subject]]\nid = \"" << s << "\"\nmass_kg = 70\n";
+  for (const char* s : {"S01", "S02", "S03", "S04"})
+    for (const char* t : {"a", "b"}) {
+      const std::string key = std::string(s) + "/" + t;
+      const fs::path markers = dir / "data" / (std::string(s) + "_" + t + ".trc");
+      const bool bad = std::find(broken.begin(), broken.end(), key) != broken.end();
+      std::ofstream(markers) << (bad ? trc.substr(0, 3000) : trc);
+      if (bad && files) files->push_back(markers);
+      m << "[[trial]]\nsubject = \"" << s << "\"\nid = \"" << t << "\"\nmarkers = \"" << markers.string()
+        << "\"\nexternal_loads = \"" << (R / "subject01_walk_grf.xml").string() << "\"\ntime = [0.5, 0.8]\n";
+    }
+  std::ofstream(dir / "manifest.toml") << m.str();
+  return dir / "manifest.toml";
+}
+
+void fix(const std::vector<fs::path>& files) {
+  const std::string trc = slurp(test::reference_dir() / "gait10dof18musc_walk/subject01_walk.trc");
+  for (const auto& f : files) std::ofstream(f) << trc;
+}
+
+// the experiment as 3 shards merged into <output>/results.db (on this machine)
+fs::path merged(const fs::path& manifest, const fs::path& log) {
+  const fs::path db = manifest.parent_path() / "out/results.db";
+  std::string shards;
+  for (int i = 0; i < 3; ++i) {
+    const int rc = sh(std::string(COHORT_BINARY) + " run " + manifest.string() + " --shard " + std::to_string(i) + "/3 > " + log.string() + " 2>&1");
+    if (rc != 0 && rc != 1) return {};
+    shards += " " + db.string() + ".shard-" + std::to_string(i) + "-of-3";
+  }
+  if (sh(std::string(COHORT_BINARY) + " merge " + db.string() + shards + " > " + log.string() + " 2>&1") != 0) return {};
+  return db;
+}
+
+long long count(const fs::path& db, const std::string& sql) {
+  sqlite3* h = nullptr;
+  if (sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+    sqlite3_close(h);
+    return -1;
+  }
+  sqlite3_busy_timeout(h, 2000);
+  sqlite3_stmt* st = nullptr;
+  long long n = -1;
+  if (sqlite3_prepare_v2(h, sql.c_str(), -1, &st, nullptr) == SQLITE_OK && sqlite3_step(st) == SQLITE_ROW) n = sqlite3_column_int64(st, 0);
+  sqlite3_finalize(st);
+  sqlite3_close(h);
+  return n;
+}
+
+TEST(Slurm, FailedTrialsRerunOnARealSlurmAndAKilledTaskResubmitted) {
+  REQUIRE_REFERENCE();
+  const auto dir = test::temp_dir("slurm-rerun");
+  std::string why;
+  LocalSlurm& slurm = local_slurm(why);
+  if (!why.empty()) GTEST_SKIP() << "Slurm cannot start here: " << why;
+  // the reference: the experiment with whole files on one machine
+  const auto ref = test::temp_dir("slurm-rerun-ref");
+  ASSERT_EQ(sh(std::string(COHORT_BINARY) + " run " + broken_experiment(ref, {}, nullptr).string() + " > " + (ref / "log.txt").string() +
+               " 2>&1"),
+            0)
+      << slurp(ref / "log.txt");
+  const std::string want = rows(ref / "out/results.db");
+
+  // 1. a merged database with two failed trials; inputs fixed; the rerun array submitted
+  std::vector<fs::path> files;
+  const fs::path m = broken_experiment(dir / "exp", {"S02/b", "S03/a"}, &files);
+  const fs::path db = merged(m, dir / "log.txt");
+  ASSERT_FALSE(db.empty()) << slurp(dir / "log.txt");
+  ASSERT_EQ(count(db, "SELECT COUNT(*) FROM trial_run WHERE status = 'failed'"), 2);
+  fix(files);
+  ASSERT_EQ(sh(std::string(COHORT_BINARY) + " slurm " + m.string() + " --failed --db " + db.string() + " --array 4 --cpus 1 --submit --cohort " +
+               COHORT_BINARY + " > " + (dir / "submit.txt").string() + " 2>&1"),
+            0)
+      << slurp(dir / "submit.txt");
+  EXPECT_NE(slurp(dir / "submit.txt").find("2 failed trials over 2 array tasks"), std::string::npos) << slurp(dir / "submit.txt");
+  ASSERT_TRUE(slurm.wait_empty(180)) << "the jobs did not finish: " << out_of("squeue 2>&1");
+  EXPECT_EQ(count(db, "SELECT COUNT(*) FROM trial_run WHERE status <> 'done'"), 0);
+  EXPECT_EQ(rows(db), want);
+
+  // 2. a rerun task whose cohort is killed (SIGKILL) while a trial runs, then resubmitted: the
+  // wrapper starts the first rerun's cohort in the background and tells the test its pid
+  std::vector<fs::path> files2;
+  const fs::path m2 = broken_experiment(dir / "exp2", {"S01/a", "S02/b", "S03/a", "S04/b"}, &files2);
+  const fs::path db2 = merged(m2, dir / "log2.txt");
+  ASSERT_FALSE(db2.empty()) << slurp(dir / "log2.txt");
+  fix(files2);
+  const fs::path wrapper = dir / "cohort-wrapper.sh", pid_file = dir / "cohort.pid", killed = dir / "killed";
+  std::ofstream(wrapper) << "#!/bin/bash\nif [ \"$1\" = rerun ] && [ ! -e " << killed.string() << " ]; then\n  " << COHORT_BINARY
+                         << " \"$@\" &\n  echo $! > " << pid_file.string() << ".tmp; mv " << pid_file.string() << ".tmp " << pid_file.string()
+                         << "\n  wait $!\n  exit $?\nfi\nexec " << COHORT_BINARY << " \"$@\"\n";
+  fs::permissions(wrapper, fs::perms::owner_all);
+  ASSERT_EQ(sh(std::string(COHORT_BINARY) + " slurm " + m2.string() + " --failed --db " + db2.string() + " --array 2 --cpus 1 --cohort " +
+               wrapper.string() + " > " + (dir / "slurm2.txt").string() + " 2>&1"),
+            0)
+      << slurp(dir / "slurm2.txt");
+  const fs::path sdir = dir / "exp2/out/slurm";
+  const std::string script = (sdir / "cohort-rerun-array.sh").string();
+  const fs::path task_db = db2.string() + ".rerun-0-of-2";
+  ASSERT_EQ(sh("sbatch --parsable --array=0 " + script + " > /dev/null"), 0);
+  // wait for a running trial in the task's database, then kill its cohort
+  bool running = false;
+  for (int i = 0; i < 6000 && !running; ++i) {
+    running = fs::exists(pid_file) && count(task_db, "SELECT COUNT(*) FROM trial_run WHERE status = 'running'") > 0;
+    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_TRUE(running) << "the rerun task did not start a trial: " << out_of("squeue 2>&1");
+  std::ofstream(killed) << "";
+  std::string pid = slurp(pid_file);
+  while (!pid.empty() && (pid.back() == '\n' || pid.back() == ' ')) pid.pop_back();
+  ASSERT_EQ(sh("kill -9 " + pid + " 2> /dev/null"), 0) << "the task's cohort had already finished";
+  ASSERT_TRUE(slurm.wait_empty(180));
+  // no half result: the interrupted trial has no rows beyond its 'running' mark
+  EXPECT_LT(count(task_db, "SELECT COUNT(*) FROM trial_run WHERE status = 'done'"), 2);
+  EXPECT_EQ(count(task_db, "SELECT (SELECT COUNT(*) FROM series WHERE trial_run_id IN (SELECT id FROM trial_run WHERE status = 'running')) + "
+                           "(SELECT COUNT(*) FROM stage_result WHERE trial_run_id IN (SELECT id FROM trial_run WHERE status = 'running')) + "
+                           "(SELECT COUNT(*) FROM quality WHERE trial_run_id IN (SELECT id FROM trial_run WHERE status = 'running'))"),
+            0);
+  // resubmitted (task 0 again, task 1 for the first time), then the merge job
+  ASSERT_EQ(sh("sbatch --parsable --array=0-1 " + script + " > /dev/null"), 0);
+  ASSERT_TRUE(slurm.wait_empty(180)) << out_of("squeue 2>&1");
+  ASSERT_EQ(sh("sbatch --parsable --wait " + (sdir / "cohort-rerun-merge.sh").string() + " > " + (dir / "merge2.txt").string() + " 2>&1"), 0)
+      << slurp(dir / "merge2.txt");
+  EXPECT_EQ(count(task_db, "SELECT COUNT(*) FROM trial_run WHERE status <> 'done'"), 0);
+  EXPECT_EQ(count(db2, "SELECT COUNT(*) FROM trial_run WHERE status <> 'done'"), 0);
+  EXPECT_EQ(rows(db2), want);
 }
 
 }  // namespace
