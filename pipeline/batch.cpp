@@ -25,8 +25,14 @@
 #include "model/kinematics.hpp"
 #include "model/osim_reader.hpp"
 #include "solvers/inverse_dynamics.hpp"
+#include "pipeline/c3d.hpp"
+#include "pipeline/emg_io.hpp"
+#include "solvers/emg.hpp"
+#include "solvers/marker_cleaning.hpp"
+#include "solvers/residual_analysis.hpp"
 #include "pipeline/external_loads.hpp"
 #include "pipeline/run_scale.hpp"
+#include "pipeline/run_cmc.hpp"
 #include "pipeline/run_so.hpp"
 #include "pipeline/sha256.hpp"
 #include "pipeline/stages.hpp"
@@ -88,7 +94,7 @@ std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::stri
   add("model", model_path);
   add("markers", t.markers);
   add("external_loads", t.external_loads);
-  if (!t.external_loads.empty() && fs::exists(t.external_loads)) {
+  if (!t.external_loads.empty() && !is_c3d_path(t.external_loads) && fs::exists(t.external_loads)) {
     try {
       add("external_loads_data", read_external_loads(t.external_loads).datafile_path);
     } catch (const InputError&) {
@@ -117,7 +123,53 @@ struct SubjectModel {
   /// SO's coordinate reserves on coordinates some muscle spans, with the ID column of their
   /// coordinate (the reserve share's terms; the same for every trial of the subject)
   std::vector<std::pair<std::string, std::string>> reserves;
+  /// The envelopes of the subject's EMG files (by trial id) and the per-channel normaliser:
+  /// the subject's peak over all its trials in the manifest (issue 8), so that a rerun of one
+  /// trial normalises as the whole run did
+  std::map<std::string, std::shared_ptr<const EmgProcessingResult>> emg;
+  std::map<std::string, std::string> emg_error;  ///< trial id -> why its EMG could not be processed
+  EmgNormaliser emg_normaliser;
 };
+
+EmgProcessingOptions emg_processing_options(const ParameterSet& P) {
+  EmgProcessingOptions o;
+  o.bandpass_low_hz = P.number("emg", "bandpass_low_hz");
+  o.bandpass_high_hz = P.number("emg", "bandpass_high_hz");
+  o.envelope_cutoff_hz = P.number("emg", "envelope_cutoff_hz");
+  return o;
+}
+
+// How the manifest's .c3d files are read (parameters.c3d)
+C3dImportOptions c3d_options(const ParameterSet& P) {
+  C3dImportOptions o;
+  const std::string r = P.string("c3d", "rotation");
+  if (!r.empty()) o.lab_to_model = rotation_from_text(r, "parameters.c3d.rotation");
+  o.force_threshold_n = P.number("c3d", "force_threshold_n");
+  o.force_sign = P.boolean("c3d", "negate_forces") ? -1 : 1;
+  return o;
+}
+
+// A .c3d's analog channels, or an EMG table file (.sto/.mot/.csv)
+Table read_emg_file(const std::string& path) {
+  if (is_c3d_path(path)) return analog_table(read_c3d(path));
+  return read_emg(path);
+}
+
+// The channels to compare: the parameter set's mapping; channels it does not list are compared
+// with the model's muscle of the same name
+std::vector<EmgChannelMapping> emg_mapping(const ParameterSet& P, const Table& emg, const Model& model,
+                                           std::vector<std::string>& skipped) {
+  std::vector<EmgChannelMapping> out;
+  const auto map = P.mapping("emg", "channels");
+  for (const auto& [channel, muscles] : map) out.push_back({channel, muscles});
+  for (const auto& label : emg.labels) {
+    if (map.count(label)) continue;
+    const int f = model.force_index(label);
+    if (f >= 0 && model.forces[f].category == Force::Category::Muscle) out.push_back({label, {label}});
+    else skipped.push_back(label);
+  }
+  return out;
+}
 
 // the reserves of parameters.so.force_set on the coordinates that muscles span (a moment arm at
 // the default pose): on the others the reserve is the only actuator and its share says nothing
@@ -163,7 +215,7 @@ std::string effective_scale_setup(const Manifest& m, const SubjectSpec& s, const
     if (!v.empty() && v != "Unassigned" && fs::path(v).is_relative())
       n.text().set(fs::absolute(folder / v).lexically_normal().c_str());
   };
-  set(tool, "mass", fmt::format("{}", s.mass_kg));
+  set(tool, "mass", fmt::format("{}", s.mass_kg * m.parameters.number("scale", "model_mass_fraction")));
   if (!std::isnan(s.height_m)) set(tool, "height", fmt::format("{}", 1000 * s.height_m));  // OpenSim: mm
   pugi::xml_node gmm = tool.child("GenericModelMaker");
   if (!gmm) gmm = tool.append_child("GenericModelMaker");
@@ -263,13 +315,65 @@ void record_quality(TrialOutcome& o, const std::string& metric, double value, do
 }
 
 // the chain of one trial; every exception ends it as failed at the stage it came from
+// The CMCTool setup of a trial (and, without parameters.cmc.task_set, its CMC_TaskSet: one
+// CMC_Joint per free coordinate, gains from the closed-loop natural frequency ω of
+// parameters.cmc: kp = ω², kv = 2ω, critically damped), written beside its results so that
+// `cohort run-tool` can run it again
+std::string cmc_setup(const Manifest& m, const TrialSpec& t, const Model& model, const std::string& model_path,
+                      const fs::path& dir, double t0, double t1, double cutoff_hz, const std::string& loads) {
+  const ParameterSet& P = m.parameters;
+  auto abs = [](const std::string& p) { return p.empty() ? p : fs::absolute(p).lexically_normal().string(); };
+  std::string tasks = P.path("cmc", "task_set");
+  if (tasks.empty()) {
+    const double w = P.number("cmc", "closed_loop_frequency_rad_s");
+    std::ostringstream x;
+    x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n"
+      << "<CMC_TaskSet name=\"cohort\">\n<objects>\n";
+    for (const auto& c : model.coordinates) {
+      if (c.locked || c.prescribed) continue;
+      x << fmt::format("<CMC_Joint name=\"{0}\"><on>true</on><weight>1 1 1</weight><active>true false false</active>"
+                       "<kp>{1} 1 1</kp><kv>{2} 1 1</kv><ka>1 1 1</ka><coordinate>{0}</coordinate></CMC_Joint>\n",
+                       c.name, w * w, 2 * w);
+    }
+    x << "</objects>\n<groups/>\n</CMC_TaskSet>\n</OpenSimDocument>\n";
+    tasks = (dir / "cmc_tasks.xml").string();
+    std::ofstream(tasks) << x.str();
+  }
+  std::ostringstream x;
+  x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n<CMCTool name=\"cmc\">\n"
+    << "  <model_file>" << abs(model_path) << "</model_file>\n"
+    << "  <replace_force_set>false</replace_force_set>\n"
+    << "  <force_set_files>" << abs(P.path("so", "force_set")) << "</force_set_files>\n"
+    << "  <results_directory>" << abs(dir.string()) << "</results_directory>\n"
+    << "  <initial_time>" << fmt::format("{}", t0) << "</initial_time>\n"
+    << "  <final_time>" << fmt::format("{}", t1) << "</final_time>\n"
+    << "  <solve_for_equilibrium_for_auxiliary_states>true</solve_for_equilibrium_for_auxiliary_states>\n"
+    << "  <external_loads_file>" << abs(loads) << "</external_loads_file>\n"
+    << "  <desired_kinematics_file>" << abs((dir / "ik.mot").string()) << "</desired_kinematics_file>\n"
+    << "  <task_set_file>" << abs(tasks) << "</task_set_file>\n"
+    << "  <lowpass_cutoff_frequency>" << fmt::format("{}", cutoff_hz) << "</lowpass_cutoff_frequency>\n"
+    << "  <cmc_time_window>" << fmt::format("{}", P.number("cmc", "time_window_s")) << "</cmc_time_window>\n"
+    << "  <use_fast_optimization_target>" << (P.boolean("cmc", "use_fast_target") ? "true" : "false")
+    << "</use_fast_optimization_target>\n"
+    << "</CMCTool>\n</OpenSimDocument>\n";
+  const fs::path p = dir / "cmc_setup.xml";
+  std::ofstream(p) << x.str();
+  if (!fs::exists(p)) throw InputError(p.string(), 0, "cannot write the CMC setup");
+  (void)t;
+  return p.string();
+}
+
 // the AnalyzeTool setup of a trial's static optimization, written beside its results (it can
 // be run again with `cohort run-tool`)
 std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& model_path, const fs::path& dir,
-                     const std::optional<std::pair<double, double>>& range) {
+                     const std::optional<std::pair<double, double>>& range, double cutoff_hz) {
   const ParameterSet& P = m.parameters;
   // absolute paths: the setup resolves relative ones against its own folder
   auto abs = [](const std::string& p) { return p.empty() ? p : fs::absolute(p).lexically_normal().string(); };
+  // a .c3d: its plates as an ExternalLoads beside the trial's files (c3d_grf.xml / .mot)
+  std::string so_loads = t.external_loads;
+  if (is_c3d_path(so_loads))
+    so_loads = read_loads_file(so_loads, (dir / "c3d_grf.mot").string(), c3d_options(m.parameters)).file;
   std::ostringstream x;
   x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n<AnalyzeTool name=\"so\">\n"
     << "  <model_file>" << abs(model_path) << "</model_file>\n"
@@ -288,9 +392,9 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
     << "    <use_muscle_physiology>" << (P.boolean("so", "use_muscle_physiology") ? "true" : "false")
     << "</use_muscle_physiology>\n"
     << "  </StaticOptimization></objects></AnalysisSet>\n"
-    << "  <external_loads_file>" << abs(t.external_loads) << "</external_loads_file>\n"
+    << "  <external_loads_file>" << abs(so_loads) << "</external_loads_file>\n"
     << "  <coordinates_file>" << abs((dir / "ik.mot").string()) << "</coordinates_file>\n"
-    << "  <lowpass_cutoff_frequency_for_coordinates>" << fmt::format("{}", P.number("so", "lowpass_cutoff_hz"))
+    << "  <lowpass_cutoff_frequency_for_coordinates>" << fmt::format("{}", cutoff_hz)
     << "</lowpass_cutoff_frequency_for_coordinates>\n"
     << "</AnalyzeTool>\n</OpenSimDocument>\n";
   const fs::path p = dir / "so_setup.xml";
@@ -300,7 +404,8 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
 }
 
 TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model, const std::string& model_path,
-                       const std::vector<std::pair<std::string, std::string>>& reserves, Progress& progress) {
+                       const SubjectModel& sm, Progress& progress) {
+  const auto& reserves = sm.reserves;
   const Manifest& m = *sh.manifest;
   const ParameterSet& P = m.parameters;
   TrialOutcome o;
@@ -321,11 +426,29 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
   try {
     IkStageOutput ik;
     Table id_forces;  // the ID generalized forces, for the reserve share of SO
+    // the coordinates' low-pass cutoff before ID and SO: fixed, or chosen per trial
+    double id_cutoff = P.number("id", "lowpass_cutoff_hz"), so_cutoff = P.number("so", "lowpass_cutoff_hz");
     if (m.has_stage("ik")) {
       stage = "ik";
       progress.stage(key, stage);
       const auto t0 = Clock::now();
-      const MarkerTable trc = read_trc(t.markers);
+      MarkerTable trc = read_markers_file(t.markers, c3d_options(P));  // .trc or .c3d
+      if (P.boolean("ik", "clean_markers")) {
+        MarkerCleaningOptions co;
+        co.tolerance_m = P.number("ik", "outlier_tolerance_m");
+        co.max_gap_s = P.number("ik", "max_gap_s");
+        const MarkerCleaningReport cr = clean_markers(model, trc.names, trc.time, trc.xyz, co);
+        auto join = [](const std::vector<std::string>& v) {
+          std::string s;
+          for (const auto& x : v) s += (s.empty() ? "" : "; ") + x;
+          return s;
+        };
+        o.choices.push_back({"ik.outlier_samples", static_cast<double>(cr.outlier_samples), join(cr.outliers)});
+        if (!cr.dropped.empty()) {
+          o.choices.push_back({"ik.dropped_markers", static_cast<double>(cr.dropped.size()), join(cr.dropped)});
+          warn(t.markers + ": markers dropped for long gaps: " + join(cr.dropped));
+        }
+      }
       IkStageInput in;
       in.model = &model;
       in.markers = &trc;
@@ -342,6 +465,24 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
       write(ik.errors, "ik", "ik_marker_errors.sto");
       o.stages.push_back({"ik", ik.result.status == InverseKinematicsResult::Status::Success ? "done" : "done",
                           iterations, since(t0), ik.result.message});
+      if (P.string("filter", "cutoff") == "residual") {
+        // Winter's residual analysis on the markers of the trial's time range (markers with a
+        // gap are left out of it)
+        std::vector<Eigen::Index> rows;
+        for (Eigen::Index r = 0; r < trc.num_frames(); ++r)
+          if (!t.time || (trc.time[r] >= t.time->first - 1e-9 && trc.time[r] <= t.time->second + 1e-9)) rows.push_back(r);
+        Eigen::MatrixXd xyz(static_cast<Eigen::Index>(rows.size()), trc.xyz.cols());
+        for (std::size_t k = 0; k < rows.size(); ++k) xyz.row(static_cast<Eigen::Index>(k)) = trc.xyz.row(rows[k]);
+        const double fs = rows.size() > 1 ? (rows.size() - 1) / (trc.time[rows.back()] - trc.time[rows.front()]) : 0;
+        ResidualAnalysisOptions ro;
+        ro.min_cutoff_hz = P.number("filter", "min_cutoff_hz");
+        ro.max_cutoff_hz = P.number("filter", "max_cutoff_hz");
+        const ResidualAnalysisResult ra = residual_analysis(xyz, fs, ro);
+        id_cutoff = so_cutoff = ra.cutoff_hz;
+        o.choices.push_back({"filter.cutoff_hz", ra.cutoff_hz,
+                             fmt::format("residual analysis of the markers: noise {:.3g} mm{}", 1000 * ra.noise_rms,
+                                         ra.clamped ? fmt::format(", clamped to [{}, {}] Hz", ro.min_cutoff_hz, ro.max_cutoff_hz) : "")});
+      }
       record_quality(o, "ik_marker_error_max_m", ik.worst_max, P.number("quality", "marker_error_max_m"));
       record_quality(o, "ik_marker_error_rms_m", ik.worst_rms, P.number("quality", "marker_error_rms_m"));
     }
@@ -350,14 +491,16 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
       progress.stage(key, stage);
       const auto t0 = Clock::now();
       std::optional<ExternalLoads> loads;
-      if (!t.external_loads.empty()) loads = read_external_loads(t.external_loads);
+      // an ExternalLoads .xml, or a .c3d: its plates as loads on the feet (data in c3d_grf.mot)
+      if (!t.external_loads.empty())
+        loads = read_loads_file(t.external_loads, (dir / "c3d_grf.mot").string(), c3d_options(P));
       Table coords = ik.motion;
       coords.file = (dir / "ik.mot").string();
       IdStageInput in;
       in.model = &model;
       in.coordinates = &coords;
       in.loads = loads ? &*loads : nullptr;
-      in.lowpass_cutoff_hz = P.number("id", "lowpass_cutoff_hz");
+      in.lowpass_cutoff_hz = id_cutoff;
       in.time_range = t.time;
       in.forces_to_exclude = P.strings("id", "forces_to_exclude");
       const IdStageOutput id = run_id_stage(in, warn);
@@ -388,7 +531,7 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
         std::error_code ec;
         fs::create_directories(dir, ec);
         if (!fs::exists(dir / "ik.mot")) write_sto(ik.motion, (dir / "ik.mot").string());
-        const std::string setup = so_setup(m, t, model_path, dir, t.time);
+        const std::string setup = so_setup(m, t, model_path, dir, t.time, so_cutoff);
         RunToolOptions ro;
         StaticOptimizationRunSummary summary;
         const RunToolReport rep = run_static_optimization_tool(SetupFile(setup), ro, nullptr, &summary);
@@ -424,13 +567,132 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
         }
       }
     }
+    if (m.has_stage("cmc")) {
+      stage = "cmc";
+      progress.stage(key, stage);
+      const auto t0 = Clock::now();
+      std::error_code ec;
+      fs::create_directories(dir, ec);
+      if (!fs::exists(dir / "ik.mot")) write_sto(ik.motion, (dir / "ik.mot").string());
+      // the kinematics' span less OpenSim's usual margin at both ends (CMC needs q̈ there)
+      const Eigen::VectorXd& time = ik.motion.time;
+      double c0 = time[0], c1 = time[time.size() - 1];
+      if (t.time) {
+        c0 = std::max(c0, t.time->first);
+        c1 = std::min(c1, t.time->second);
+      }
+      std::string loads = t.external_loads;
+      if (is_c3d_path(loads)) loads = (dir / "c3d_grf.xml").string();
+      const std::string setup = cmc_setup(m, t, model, model_path, dir, c0, c1, id_cutoff, loads);
+      CmcOptions co;
+      co.stop_on_infeasible = P.boolean("cmc", "stop_on_infeasible");
+      co.time_budget_s = P.number("cmc", "time_budget_s");
+      CmcRunSummary summary;
+      const RunToolReport rep = run_cmc_tool(SetupFile(setup), RunToolOptions{}, &co, &summary);
+      for (const auto& w : rep.warnings) warn(w);
+      for (const auto& [from, to] : {std::pair<const char*, const char*>{"cmc_states.sto", "cmc_states.sto"},
+                                     {"cmc_controls.sto", "cmc_controls.sto"},
+                                     {"cmc_Actuation_force.sto", "cmc_actuation_force.sto"},
+                                     {"cmc_pErr.sto", "cmc_perr.sto"}}) {
+        const fs::path a = dir / from, b = dir / to;
+        if (!fs::exists(a)) continue;
+        if (a != b) fs::rename(a, b, ec);
+        o.series.push_back({"cmc", to, read_sto(b.string())});
+      }
+      fs::remove(dir / "cmc_Kinematics_q.sto", ec);
+      std::string failures;
+      for (const auto& f : summary.failures) failures += fmt::format("{}t = {:.3f} s: {}", failures.empty() ? "" : "; ", f.time, f.reason);
+      const bool ok = summary.status == CmcResult::Status::Success;
+      o.stages.push_back({"cmc", ok ? "done" : "failed", summary.windows, since(t0),
+                          ok ? failures : summary.message + (failures.empty() ? "" : " (" + failures + ")")});
+      // trust flag: the largest tracking error of a rotational coordinate (degrees)
+      for (const auto& sr : o.series)
+        if (sr.file == "cmc_perr.sto") {
+          double worst = 0;
+          for (Eigen::Index c = 0; c < sr.table.cols(); ++c) {
+            const int qi = model.coordinate_index(sr.table.labels[c]);
+            if (qi < 0 || model.coordinates[qi].motion != MotionType::Rotational) continue;
+            worst = std::max(worst, sr.table.data.col(c).cwiseAbs().maxCoeff() * 180 / M_PI);
+          }
+          record_quality(o, "cmc_tracking_error_deg", worst, P.number("quality", "cmc_tracking_error_deg"));
+        }
+      if (!ok) throw InputError(setup, 0, "CMC stopped: " + summary.message);
+    }
+    if (m.has_stage("emg") && !t.emg.empty()) {
+      stage = "emg";
+      progress.stage(key, stage);
+      const auto t0 = Clock::now();
+      const SeriesRecord* act = nullptr;
+      for (const auto& sr : o.series)
+        if (sr.file == "so_activation.sto") act = &sr;
+      if (const auto e = sm.emg_error.find(t.id); e != sm.emg_error.end()) throw InputError(t.emg, 0, e->second);
+      const auto it = sm.emg.find(t.id);
+      if (!act) {
+        o.stages.push_back({"emg", "skipped", 0, 0, "no simulated activations (stage so did not run)"});
+      } else if (it != sm.emg.end()) {
+        const EmgProcessingResult& pr = *it->second;
+        for (const auto& w : pr.warnings) warn(t.emg + ": " + w);
+        std::vector<std::string> skipped;
+        const std::vector<EmgChannelMapping> mapping = emg_mapping(P, pr.envelope, model, skipped);
+        if (!skipped.empty()) {
+          std::string list;
+          for (const auto& c : skipped) list += (list.empty() ? "" : ", ") + c;
+          warn(t.emg + ": channels not compared (no mapping and no muscle of that name): " + list);
+        }
+        EmgValidationOptions vo;
+        vo.delay.mode = P.boolean("emg", "estimate_delay") ? EmgDelayMode::estimate : EmgDelayMode::fixed;
+        vo.delay.delay_s = P.number("emg", "delay_s");
+        vo.delay.max_delay_s = P.number("emg", "max_delay_s");
+        vo.metrics.onset_threshold = P.number("emg", "onset_threshold");
+        vo.metrics.min_burst_s = P.number("emg", "min_burst_s");
+        const EmgValidationResult vr = validate_emg(pr.envelope, sm.emg_normaliser, act->table, mapping, vo);
+        write(vr.envelope, "emg", "emg_envelope.sto");
+        std::string problems;
+        int compared = 0;
+        for (std::size_t k = 0; k < vr.channels.size(); ++k) {
+          const EmgChannelValidation& c = vr.channels[k];
+          if (!c.ok()) {
+            // a muscle that the simulation keeps silent (activation constant, e.g. at its lower
+            // bound) has no correlation to report: a warning, not a failure
+            std::string why;
+            const Eigen::VectorXd a = group_activation(act->table, mapping[k].muscles, &why);
+            if (why.empty() && a.size() > 0 && a.maxCoeff() - a.minCoeff() < 1e-3) {
+              warn(fmt::format("{}: channel {}: {} is silent in the simulation (activation {:.3g} throughout): not compared",
+                               t.emg, c.channel, c.muscle, a.maxCoeff()));
+              continue;
+            }
+            problems += (problems.empty() ? "" : "; ") + c.channel + ": " + c.status;
+            continue;
+          }
+          ++compared;
+          // lag_s: the whole lag of the activation behind the EMG (the delay applied plus the
+          // lag of the largest cross-correlation after it)
+          o.emg.push_back({c.muscle, c.channel, c.metrics.r, c.metrics.rmse, c.metrics.xcorr_max,
+                           c.delay_s + c.metrics.lag_s, c.metrics.n, c.delay_s, c.metrics.onset_diff_s,
+                           c.metrics.offset_diff_s});
+        }
+        // trust flag (timing): the share of the compared channels whose whole lag of the
+        // activation behind the EMG is not an electromechanical delay (outside [0, max_delay_s])
+        if (!o.emg.empty()) {
+          int outside = 0;
+          for (const auto& e : o.emg)
+            outside += !(std::isfinite(e.lag_s) && e.lag_s >= -1e-9 && e.lag_s <= vo.delay.max_delay_s + 1e-9);
+          record_quality(o, "emg_lag_outside_fraction", double(outside) / static_cast<double>(o.emg.size()),
+                         P.number("quality", "emg_lag_outside_fraction"));
+        }
+        o.stages.push_back({"emg", problems.empty() ? "done" : "failed", compared, since(t0), problems});
+        // a channel that could not be compared is the trial's failure (its reason kept); the
+        // kinematics, dynamics and the channels that were compared are stored all the same
+        if (!problems.empty()) throw InputError(t.emg, 0, problems);
+      }
+    }
     o.ok = true;
     o.stage = stage;
   } catch (const std::exception& e) {
     o.ok = false;
     o.stage = stage;
     o.error = e.what();
-    o.stages.push_back({stage, "failed", 0, 0, e.what()});
+    if (o.stages.empty() || o.stages.back().stage != stage) o.stages.push_back({stage, "failed", 0, 0, e.what()});
   }
   o.wall_s = since(t_trial);
   return o;
@@ -586,6 +848,27 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
       }
       if (m.has_stage("so") && !m.parameters.string("so", "force_set").empty())
         sm.reserves = spanned_reserves(*sm.model, m.parameters.path("so", "force_set"));
+      if (m.has_stage("emg")) {
+        // every EMG file of the subject, processed once: the envelopes for its trials and the
+        // subject's peak per channel (the normaliser)
+        std::vector<const Table*> envelopes;
+        const EmgProcessingOptions eo = emg_processing_options(m.parameters);
+        for (const TrialSpec& t : m.trials) {
+          if (t.subject != spec.id || t.emg.empty()) continue;
+          try {
+            auto pr = std::make_shared<EmgProcessingResult>(process_emg(read_emg_file(t.emg), eo));
+            std::string bad;
+            for (const auto& c : pr->channels)
+              if (!c.ok()) bad += (bad.empty() ? "" : "; ") + c.channel + ": " + c.status;
+            if (!bad.empty()) sm.emg_error[t.id] = bad;
+            else envelopes.push_back(&pr->envelope);
+            sm.emg[t.id] = std::move(pr);
+          } catch (const std::exception& e) {
+            sm.emg_error[t.id] = e.what();
+          }
+        }
+        sm.emg_normaliser = emg_normaliser(envelopes);
+      }
     } catch (const std::exception& e) {
       sm.error = e.what();
     }
@@ -608,7 +891,7 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
         o.stage = sm.scale_setup.empty() ? "model" : "scale";
         o.error = sm.error;
       } else {
-        o = run_trial(sh, *j.spec, *sm.model, sm.path, sm.reserves, progress);
+        o = run_trial(sh, *j.spec, *sm.model, sm.path, sm, progress);
         if (!sm.scale_setup.empty()) {
           o.stages.insert(o.stages.begin(), sm.scale);
           o.quality.insert(o.quality.begin(), sm.quality.begin(), sm.quality.end());

@@ -3,6 +3,7 @@
 #include <CLI/CLI.hpp>
 #include <fmt/format.h>
 
+#include <chrono>
 #include <cmath>
 #include <iostream>
 #include <map>
@@ -13,13 +14,17 @@
 #include "model/error.hpp"
 #include "model/osim_reader.hpp"
 #include "pipeline/batch.hpp"
+#include "pipeline/convert.hpp"
 #include "pipeline/manifest.hpp"
 #include "pipeline/merge.hpp"
 #include "pipeline/slurm.hpp"
 #include "pipeline/run_tool.hpp"
 #include "pipeline/stats.hpp"
+#include "pipeline/compare.hpp"
+#include "pipeline/report.hpp"
 #include "pipeline/sto.hpp"
 #include "pipeline/store.hpp"
+#include "pipeline/synth.hpp"
 
 #include <filesystem>
 #include <unistd.h>
@@ -122,6 +127,19 @@ int run_cli(int argc, char** argv) {
   auto* inspect = app.add_subcommand("inspect", "what a model holds: bodies, joints, coordinates, markers, muscles, forces, constraints");
   inspect->add_option("MODEL", model_path, "an OpenSim model file (.osim)")->required();
 
+  SynthOptions synth;
+  synth.model = "datasets/models/upper_limb.osim";
+  auto* synth_cmd = app.add_subcommand(
+      "synth", "write the bundled example experiment (synthetic mid-air pointing by forward simulation) into a folder");
+  synth_cmd->add_option("FOLDER", synth.folder, "where the experiment is written (its manifest.toml, data/, truth/)")
+      ->required();
+  synth_cmd->add_option("--model", synth.model, "the generic upper-limb model (default: datasets/models/upper_limb.osim)");
+  synth_cmd->add_option("--seed", synth.seed, "random seed (default 1): the same seed writes the same files");
+  synth_cmd->add_option("--subjects", synth.subjects, "number of subjects (default 4)");
+  synth_cmd->add_option("--targets", synth.targets, "targets per subject, 1-4 (default 4); each in two devices");
+  synth_cmd->add_option("--repetitions", synth.repetitions, "trials per target and device (default 1)");
+  synth_cmd->add_option("--duration", synth.duration_s, "seconds per trial (default 1.6)");
+
   std::string setup_path;
   RunToolOptions rt;
   auto* run_tool_cmd = app.add_subcommand(
@@ -158,6 +176,18 @@ int run_cli(int argc, char** argv) {
   stats_cmd->add_option("DB", target, "the results database")->required();
   stats_cmd->add_option("--by", by, "group by muscle, subject, condition or trial");
   stats_cmd->add_flag("--csv", csv, "comma-separated output");
+  std::string compare_key, outcome = "so_peak";
+  bool pass_only = false;
+  stats_cmd->add_option("--compare", compare_key,
+                        "condition.KEY: compare the values of this trial condition (repeated measures over subjects: "
+                        "mean/sd, paired differences with 95% CI, RM-ANOVA, Friedman, Holm)");
+  stats_cmd->add_option("--outcome", outcome,
+                        "with --compare: so_peak (default), so_mean, id_peak, emg_r, muscle_load, activation_load");
+  stats_cmd->add_flag("--pass-only", pass_only, "leave out trials that fail any quality flag");
+  std::string report_out;
+  auto* report_cmd = app.add_subcommand("report", "a self-contained HTML report (plots as inline SVG) of a results database");
+  report_cmd->add_option("DB", target, "the results database")->required();
+  report_cmd->add_option("--out", report_out, "the folder to write the report into")->required();
   std::string sql;
   auto* query_cmd = app.add_subcommand("query", "a read-only SQL query on a results database");
   query_cmd->add_option("DB", target, "the results database")->required();
@@ -168,6 +198,24 @@ int run_cli(int argc, char** argv) {
   export_cmd->add_option("DB", target, "the results database")->required();
   export_cmd->add_option("TRIAL", trial_key, "SUBJECT/TRIAL")->required();
   export_cmd->add_option("--out", out_dir, "the folder to write into")->required();
+
+  // a C3D file as .trc / _grf.mot / _grf.xml / _emg.sto (pipeline/convert.hpp)
+  std::string c3d_path, c3d_rotate;
+  ConvertOptions conv;
+  std::vector<std::string> c3d_plates;
+  bool c3d_negate = false;
+  auto* convert_cmd = app.add_subcommand("convert", "a C3D file as OpenSim files: markers .trc, _grf.mot, ExternalLoads _grf.xml, _emg.sto");
+  convert_cmd->add_option("FILE", c3d_path, "the C3D file")->required();
+  convert_cmd->add_option("--out", conv.out_dir, "the folder to write into")->required();
+  convert_cmd->add_option("--rotate", c3d_rotate, "lab -> model rotation, degrees about fixed axes in order, e.g. x-90 (Z-up lab to OpenSim's Y-up)");
+  convert_cmd->add_option("--threshold", conv.import.force_threshold_n, "normal force (N) below which a plate's force, COP and torque are written as 0 (default 20)");
+  convert_cmd->add_option("--plate", c3d_plates, "PLATE=BODY: the body a plate pushes on (repeatable; else found from the foot markers)");
+  convert_cmd->add_option("--right-markers", conv.import.right_markers, "right-foot markers for the plate assignment");
+  convert_cmd->add_option("--left-markers", conv.import.left_markers, "left-foot markers for the plate assignment");
+  convert_cmd->add_option("--right-body", conv.import.right_body, "the right foot's body (default calcn_r)");
+  convert_cmd->add_option("--left-body", conv.import.left_body, "the left foot's body (default calcn_l)");
+  convert_cmd->add_option("--emg", conv.emg_channels, "analog channels for the _emg.sto (default: every channel no plate uses)");
+  convert_cmd->add_flag("--negate-forces", c3d_negate, "the plate channels give the force on the plate, not on the subject");
 
   std::vector<std::string> shard_dbs;
   auto* merge_cmd = app.add_subcommand("merge", "join shard databases (Slurm array tasks) into one");
@@ -182,6 +230,9 @@ int run_cli(int argc, char** argv) {
   slurm_cmd->add_option("--cpus", so.cpus, "CPUs per task (= workers; default 2)");
   slurm_cmd->add_option("--cohort", so.cohort, "the cohort command on the nodes (default: cohort)");
   slurm_cmd->add_flag("--submit", so.submit, "submit both jobs with sbatch");
+  slurm_cmd->add_flag("--failed", so.failed,
+                      "only the trials whose latest result in the database failed: a rerun array over them and its merge job");
+  slurm_cmd->add_option("--db", so.db, "with --failed: the merged database (default: <output>/results.db)");
 
   std::string command_line;
   for (int i = 0; i < argc; ++i) command_line += (i ? " " : "") + std::string(argv[i]);
@@ -193,6 +244,23 @@ int run_cli(int argc, char** argv) {
     return code == 0 ? 0 : 2;
   }
   if (*inspect) return inspect_model(model_path.c_str(), std::cout, std::cerr);
+  if (*synth_cmd) {
+    try {
+      const auto t0 = std::chrono::steady_clock::now();
+      const SynthSummary sum = synthesize_example(synth, &std::cerr);
+      std::cout << fmt::format("wrote {} subjects, {} trials in {:.1f} s (forward simulations within {:.2f} deg of their "
+                               "reference reaches): {}\n",
+                               sum.subjects, sum.trials,
+                               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
+                               sum.max_tracking_error_deg, sum.manifest);
+      if (sum.infeasible_steps > 0)
+        std::cout << fmt::format("note: {} control steps could not meet their accelerations exactly\n", sum.infeasible_steps);
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort synth: " << e.what() << "\n";
+      return 2;
+    }
+  }
   if (*run_cmd || *rerun_cmd) {
     if (*rerun_cmd && !rerun_failed && rerun_trials.empty()) {
       std::cerr << "cohort rerun: give --failed or --trial SUBJECT/TRIAL\n";
@@ -251,6 +319,13 @@ int run_cli(int argc, char** argv) {
   if (*slurm_cmd) {
     try {
       const SlurmScripts s = write_slurm_scripts(manifest_path, so);
+      if (so.failed && s.trials.empty()) {
+        std::cout << "no failed trials in the database: nothing to rerun\n";
+        return 0;
+      }
+      if (so.failed)
+        std::cout << s.trials.size() << " failed trials over " << s.tasks << " array tasks (listed in "
+                  << (std::filesystem::path(s.array_script).parent_path() / "failed-trials.txt").string() << ")\n";
       std::cout << "wrote " << s.array_script << "\nwrote " << s.merge_script << "\n";
       if (so.submit) std::cout << "submitted array job " << s.array_job << " and merge job " << s.merge_job << "\n";
       else std::cout << "submit with: sbatch " << s.array_script << " (then the merge script, after it)\n";
@@ -300,9 +375,37 @@ int run_cli(int argc, char** argv) {
       std::string line;
       for (const auto& [k, n] : counts) line += fmt::format("{}{} {}", line.empty() ? "" : ", ", n, k);
       std::cout << rows.size() << " trials: " << line << "\n";
+      // the trust flags: how many trials (latest done results) pass each
+      if (std::filesystem::exists(db)) {
+        Store store(db, false);
+        std::vector<std::string> cols;
+        std::vector<std::vector<std::string>> flags;
+        store.query("SELECT q.metric, SUM(q.pass), COUNT(*) FROM quality q JOIN trial_run tr ON tr.id = q.trial_run_id "
+                    "WHERE tr.status = 'done' AND tr.id = (SELECT MAX(id) FROM trial_run WHERE trial_id = tr.trial_id AND "
+                    "status = 'done') GROUP BY q.metric ORDER BY q.metric",
+                    cols, flags);
+        if (!flags.empty()) {
+          std::string f;
+          for (const auto& r : flags) f += fmt::format("{}{} {}/{}", f.empty() ? "" : ", ", r[0], r[1], r[2]);
+          std::cout << "flags passed: " << f << "\n";
+        }
+      }
       return 0;
     } catch (const InputError& e) {
       std::cerr << "cohort status: " << e.what() << "\n";
+      return 2;
+    }
+  }
+  if (*report_cmd) {
+    try {
+      if (!std::filesystem::exists(target)) throw InputError(target, 0, "the results database does not exist");
+      Store store(target, false);
+      const ReportSummary s = write_report(store, ReportOptions{report_out});
+      std::cout << fmt::format("wrote {} ({} pages, {} plots; {} trials, {} failed) in {:.2f} s\n", s.index, s.pages, s.plots,
+                               s.trials, s.failed, s.wall_s);
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort report: " << e.what() << "\n";
       return 2;
     }
   }
@@ -311,7 +414,9 @@ int run_cli(int argc, char** argv) {
     try {
       if (!std::filesystem::exists(target)) throw InputError(target, 0, "the results database does not exist");
       Store store(target, false);
-      if (*stats_cmd) return write_stats(store, by, csv, std::cout, std::cerr) ? 0 : 1;
+      if (*stats_cmd && !compare_key.empty())
+        return write_comparison(store, compare_key, outcome, pass_only, csv, std::cout, std::cerr) ? 0 : 1;
+      if (*stats_cmd) return write_stats(store, by, csv, std::cout, std::cerr, pass_only) ? 0 : 1;
       if (*query_cmd) {
         std::vector<std::string> cols;
         std::vector<std::vector<std::string>> rows;
@@ -337,6 +442,22 @@ int run_cli(int argc, char** argv) {
       return 0;
     } catch (const InputError& e) {
       std::cerr << "cohort " << name << ": " << e.what() << "\n";
+      return 2;
+    }
+  }
+  if (*convert_cmd) {
+    try {
+      conv.import.lab_to_model = rotation_from_text(c3d_rotate, "--rotate");
+      for (const auto& p : c3d_plates) parse_plate_body(p, conv.import.plate_bodies);
+      if (c3d_negate) conv.import.force_sign = -1;
+      const ConvertReport rep = convert_c3d(c3d_path, conv);
+      for (const auto& w : rep.warnings) std::cerr << "warning: " << w << "\n";
+      for (std::size_t i = 0; i < rep.plate_bodies.size(); ++i)
+        if (!rep.plate_bodies[i].empty()) std::cout << "force plate " << i + 1 << " -> " << rep.plate_bodies[i] << "\n";
+      for (const auto& f : rep.outputs) std::cout << "wrote " << f << "\n";
+      return 0;
+    } catch (const InputError& e) {
+      std::cerr << "cohort convert: " << e.what() << "\n";
       return 2;
     }
   }

@@ -1,5 +1,7 @@
 #include "pipeline/manifest.hpp"
 
+#include "pipeline/c3d.hpp"
+
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -11,6 +13,7 @@
 #include <sstream>
 #include <toml++/toml.h>
 
+#include "pipeline/c3d.hpp"
 #include "pipeline/sha256.hpp"
 
 namespace cohort {
@@ -38,7 +41,7 @@ const std::vector<std::string>& all_stages() {
   return s;
 }
 const std::vector<std::string>& available_stages() {
-  static const std::vector<std::string> s{"scale", "ik", "id", "so"};
+  static const std::vector<std::string> s{"scale", "ik", "id", "so", "cmc", "emg"};
   return s;
 }
 
@@ -65,6 +68,9 @@ bool ParameterSet::boolean(const std::string& s, const std::string& k) const { r
 std::string ParameterSet::string(const std::string& s, const std::string& k) const { return get(s, k).string; }
 std::vector<std::string> ParameterSet::strings(const std::string& s, const std::string& k) const {
   return get(s, k).strings;
+}
+std::map<std::string, std::vector<std::string>> ParameterSet::mapping(const std::string& s, const std::string& k) const {
+  return get(s, k).map;
 }
 std::string ParameterSet::path(const std::string& s, const std::string& k) const {
   const std::string v = string(s, k);
@@ -181,7 +187,9 @@ class ManifestLoader {
     const toml::node* n = exp.get("stages");
     if (!n) {
       // every stage the inputs allow: scale is then done for the subjects that can be scaled
+      // (CMC, the slow one, runs when the manifest names it)
       m.stages = available_stages();
+      m.stages.erase(std::remove(m.stages.begin(), m.stages.end(), "cmc"), m.stages.end());
       default_stages_ = true;
       return;
     }
@@ -203,7 +211,7 @@ class ManifestLoader {
         problem(line_of(e), "experiment.stages", "unknown stage '" + *s + "' (stages: scale, ik, id, so, cmc, emg)");
       else if (std::find(avail.begin(), avail.end(), *s) == avail.end())
         problem(line_of(e), "experiment.stages",
-                "stage '" + *s + "' does not exist yet in cohort " COHORT_VERSION " (available: scale, ik, id, so)");
+                "stage '" + *s + "' does not exist yet in cohort " COHORT_VERSION " (available: scale, ik, id, so, cmc, emg)");
       else
         asked.insert(*s);
     }
@@ -213,6 +221,10 @@ class ManifestLoader {
       problem(line_of(*n), "experiment.stages", "stage 'id' needs the coordinates of stage 'ik'");
     if (m.has_stage("so") && !m.has_stage("ik"))
       problem(line_of(*n), "experiment.stages", "stage 'so' needs the coordinates of stage 'ik'");
+    if (m.has_stage("cmc") && !m.has_stage("ik"))
+      problem(line_of(*n), "experiment.stages", "stage 'cmc' needs the coordinates of stage 'ik'");
+    if (m.has_stage("emg") && !m.has_stage("so"))
+      problem(line_of(*n), "experiment.stages", "stage 'emg' needs the activations of stage 'so'");
   }
 
   // defaults <- parameter file <- [parameters.*]; every key must exist in the defaults
@@ -234,6 +246,28 @@ class ManifestLoader {
         const toml::node* d = dsec->get(k);
         if (!d) {
           problems_.push_back(fmt::format("{}:{}: parameters.{}.{}: unknown key", file, line_of(val), s, k));
+          continue;
+        }
+        if (d->is_table()) {
+          // a mapping: name = [names...]
+          const toml::table* t = val.as_table();
+          bool ok = t != nullptr;
+          if (t)
+            for (const auto& [mk, mv] : *t) {
+              const toml::array* a = mv.as_array();
+              bool strings = a && !a->empty();
+              if (a)
+                for (const auto& e : *a) strings = strings && e.is_string();
+              if (!strings) {
+                problems_.push_back(fmt::format("{}:{}: parameters.{}.{}.{}: expected an array of names", file,
+                                                line_of(mv), s, k, mk.str()));
+                ok = false;
+              }
+            }
+          else
+            problems_.push_back(fmt::format("{}:{}: parameters.{}.{}: expected a table of name = [names]", file,
+                                            line_of(val), s, k));
+          if (ok) into[s].as_table()->insert_or_assign(k, val);
           continue;
         }
         const bool same = d->type() == val.type() || (d->is_number() && val.is_number());
@@ -296,6 +330,21 @@ class ManifestLoader {
             else
               text << "# sha256(" << *s << ") = " << sha256_file(p) << "\n";
           }
+        } else if (const toml::table* t = val.as_table()) {
+          pv.kind = ParameterSet::Value::Kind::Map;
+          text << key.str() << " = {";
+          bool first = true;
+          for (const auto& [mk, mv] : *t) {
+            std::vector<std::string>& names = pv.map[std::string(mk.str())];
+            if (const toml::array* a = mv.as_array())
+              for (const auto& e : *a)
+                if (auto es = e.value<std::string>()) names.push_back(*es);
+            text << (first ? " " : ", ") << mk.str() << " = [";
+            for (std::size_t i = 0; i < names.size(); ++i) text << (i ? ", " : "") << "\"" << names[i] << "\"";
+            text << "]";
+            first = false;
+          }
+          text << (first ? "}" : " }") << "\n";
         } else if (const toml::array* a = val.as_array()) {
           pv.kind = ParameterSet::Value::Kind::Strings;
           text << key.str() << " = [";
@@ -317,6 +366,34 @@ class ManifestLoader {
       if (!(ps.number("ik", "accuracy") > 0)) problems_.push_back(path_ + ": parameters.ik.accuracy: must be positive");
       if (ps.number("ik", "max_iterations") < 1)
         problems_.push_back(path_ + ": parameters.ik.max_iterations: must be at least 1");
+      if (const double f = ps.number("scale", "model_mass_fraction"); !(f > 0 && f <= 1))
+        problems_.push_back(path_ + ": parameters.scale.model_mass_fraction: must be in (0, 1]");
+      if (!(ps.number("ik", "outlier_tolerance_m") > 0) || !(ps.number("ik", "max_gap_s") > 0))
+        problems_.push_back(path_ + ": parameters.ik.outlier_tolerance_m and max_gap_s: must be positive");
+      if (const std::string r = ps.string("c3d", "rotation"); !r.empty()) {
+        try {
+          rotation_from_text(r, "parameters.c3d.rotation");
+        } catch (const InputError& e) {
+          problems_.push_back(path_ + ": parameters.c3d.rotation: " + e.detail());
+        }
+      }
+      if (!(ps.number("cmc", "closed_loop_frequency_rad_s") > 0) || !(ps.number("cmc", "time_window_s") > 0) ||
+          !(ps.number("cmc", "time_budget_s") > 0))
+        problems_.push_back(path_ + ": parameters.cmc.closed_loop_frequency_rad_s, time_window_s, time_budget_s: must be positive");
+      if (!(ps.number("c3d", "force_threshold_n") >= 0))
+        problems_.push_back(path_ + ": parameters.c3d.force_threshold_n: must be >= 0");
+      if (const std::string c = ps.string("filter", "cutoff"); c != "residual" && c != "fixed")
+        problems_.push_back(path_ + ": parameters.filter.cutoff: must be \"residual\" or \"fixed\", not \"" + c + "\"");
+      if (!(ps.number("filter", "min_cutoff_hz") > 0 && ps.number("filter", "max_cutoff_hz") > ps.number("filter", "min_cutoff_hz")))
+        problems_.push_back(path_ + ": parameters.filter.min_cutoff_hz, max_cutoff_hz: must satisfy 0 < min < max");
+      for (const char* k : {"bandpass_low_hz", "bandpass_high_hz", "envelope_cutoff_hz"})
+        if (!(ps.number("emg", k) > 0)) problems_.push_back(path_ + ": parameters.emg." + k + ": must be positive");
+      if (!(ps.number("emg", "bandpass_high_hz") > ps.number("emg", "bandpass_low_hz")))
+        problems_.push_back(path_ + ": parameters.emg.bandpass_high_hz: must be above bandpass_low_hz");
+      if (!(ps.number("emg", "delay_s") >= 0) || !(ps.number("emg", "max_delay_s") >= 0))
+        problems_.push_back(path_ + ": parameters.emg.delay_s and max_delay_s: must be >= 0");
+      if (const double th = ps.number("emg", "onset_threshold"); !(th > 0 && th < 1))
+        problems_.push_back(path_ + ": parameters.emg.onset_threshold: must be in (0, 1)");
       if (ps.number("so", "step_interval") < 1)
         problems_.push_back(path_ + ": parameters.so.step_interval: must be at least 1");
       if (!(ps.number("so", "activation_exponent") >= 1))

@@ -33,17 +33,21 @@ class ParameterSet {
   bool boolean(const std::string& section, const std::string& key) const;
   std::string string(const std::string& section, const std::string& key) const;
   std::vector<std::string> strings(const std::string& section, const std::string& key) const;
+  /// A table of names to lists of names (a key whose default is an inline table, such as
+  /// emg.channels): every entry the defaults and overrides give, sorted by name.
+  std::map<std::string, std::vector<std::string>> mapping(const std::string& section, const std::string& key) const;
   /// A path key resolved against the manifest's folder ("" stays "").
   std::string path(const std::string& section, const std::string& key) const;
 
  private:
   friend class ManifestLoader;
   struct Value {
-    enum class Kind { Number, Boolean, String, Strings } kind = Kind::Number;
+    enum class Kind { Number, Boolean, String, Strings, Map } kind = Kind::Number;
     double number = 0;
     bool boolean = false;
     std::string string;
     std::vector<std::string> strings;
+    std::map<std::string, std::vector<std::string>> map;
   };
   const Value& get(const std::string& section, const std::string& key) const;
   std::map<std::string, std::map<std::string, Value>> values_;

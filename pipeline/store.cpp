@@ -46,7 +46,11 @@ CREATE TABLE IF NOT EXISTS quality(
   threshold REAL, pass INTEGER, PRIMARY KEY(trial_run_id, metric));
 CREATE TABLE IF NOT EXISTS emg_validation(
   trial_run_id INTEGER NOT NULL REFERENCES trial_run(id), muscle TEXT NOT NULL, channel TEXT NOT NULL,
-  r REAL, rmse REAL, xcorr_max REAL, lag_s REAL, n INTEGER, PRIMARY KEY(trial_run_id, channel));
+  r REAL, rmse REAL, xcorr_max REAL, lag_s REAL, n INTEGER, delay_s REAL, onset_diff_s REAL, offset_diff_s REAL,
+  PRIMARY KEY(trial_run_id, channel));
+CREATE TABLE IF NOT EXISTS choice(
+  trial_run_id INTEGER NOT NULL REFERENCES trial_run(id), name TEXT NOT NULL, value REAL, note TEXT,
+  PRIMARY KEY(trial_run_id, name));
 CREATE TABLE IF NOT EXISTS series(
   trial_run_id INTEGER NOT NULL REFERENCES trial_run(id), stage TEXT NOT NULL, file TEXT NOT NULL,
   name TEXT NOT NULL, in_degrees INTEGER NOT NULL, labels TEXT NOT NULL, header TEXT NOT NULL,
@@ -198,6 +202,18 @@ Store::Store(const std::string& path, bool writable) : path_(path), writable_(wr
       exec(std::string("BEGIN IMMEDIATE;") + store_schema() +
            "INSERT OR IGNORE INTO meta(key, value) VALUES('schema_version', '1'); COMMIT;");
     } else {
+      // a database whose writer has created the file but not yet committed the schema reads
+      // as empty: the schema is made in the connection's temp database (it shadows nothing
+      // that exists)
+      std::vector<std::string> cols;
+      std::vector<std::vector<std::string>> rows;
+      query("SELECT COUNT(*) FROM sqlite_master WHERE type = 'table' AND name = 'trial_run'", cols, rows);
+      if (rows.empty() || rows[0][0] == "0") {
+        std::string schema = store_schema();
+        for (std::size_t at = 0; (at = schema.find("CREATE TABLE ", at)) != std::string::npos; at += 18)
+          schema.replace(at, 13, "CREATE TEMP TABLE ");
+        exec(schema);
+      }
       exec("PRAGMA query_only=ON");
     }
   } catch (const std::exception& e) {
@@ -323,7 +339,7 @@ void Store::finish_trial(long long trial_run_id, const TrialOutcome& o) {
     const char* old =
         "SELECT id FROM trial_run WHERE id <> ?1 AND trial_id = (SELECT trial_id FROM trial_run WHERE id = ?1) "
         "AND parameter_set_id = (SELECT parameter_set_id FROM trial_run WHERE id = ?1)";
-    for (const char* table : {"stage_result", "quality", "emg_validation", "series"}) {
+    for (const char* table : {"stage_result", "quality", "emg_validation", "choice", "series"}) {
       const std::string sql = fmt::format("DELETE FROM {} WHERE trial_run_id IN ({})", table, old);
       Stmt(db_, sql.c_str()).bind(1, trial_run_id).run();
     }
@@ -337,6 +353,14 @@ void Store::finish_trial(long long trial_run_id, const TrialOutcome& o) {
     Stmt qu(db_, "INSERT OR REPLACE INTO quality(trial_run_id, metric, value, threshold, pass) VALUES(?, ?, ?, ?, ?)");
     for (const auto& q : o.quality)
       qu.bind(1, trial_run_id).bind(2, q.metric).bind(3, q.value).bind(4, q.threshold).bind(5, q.pass ? 1 : 0).run();
+    Stmt ev(db_, "INSERT OR REPLACE INTO emg_validation(trial_run_id, muscle, channel, r, rmse, xcorr_max, lag_s, n, "
+                 "delay_s, onset_diff_s, offset_diff_s) VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
+    for (const auto& e : o.emg)
+      ev.bind(1, trial_run_id).bind(2, e.muscle).bind(3, e.channel).bind(4, e.r).bind(5, e.rmse).bind(6, e.xcorr_max)
+          .bind(7, e.lag_s).bind(8, static_cast<long long>(e.n)).bind(9, e.delay_s).bind(10, e.onset_diff_s)
+          .bind(11, e.offset_diff_s).run();
+    Stmt ch(db_, "INSERT OR REPLACE INTO choice(trial_run_id, name, value, note) VALUES(?, ?, ?, ?)");
+    for (const auto& c : o.choices) ch.bind(1, trial_run_id).bind(2, c.name).bind(3, c.value).bind(4, c.note).run();
     Stmt se(db_, "INSERT OR REPLACE INTO series(trial_run_id, stage, file, name, in_degrees, labels, header, rows, cols, time, data) "
                  "VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)");
     for (const auto& s : o.series) {

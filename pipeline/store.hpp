@@ -35,6 +35,23 @@ struct SeriesRecord {
   Table table;
 };
 
+/// One row of emg_validation: a channel compared with its muscle (or muscles, joined by '+').
+struct EmgValidationRecord {
+  std::string muscle, channel;
+  double r = 0, rmse = 0, xcorr_max = 0, lag_s = 0;
+  int n = 0;
+  /// the delay applied to the EMG, and the onset/offset differences (activation − EMG) of the
+  /// first burst after it (s; NaN when a series has no burst)
+  double delay_s = 0, onset_diff_s = 0, offset_diff_s = 0;
+};
+
+/// An automatic choice made for the trial (issue 11): what was chosen, its value, how.
+struct ChoiceRecord {
+  std::string name;  ///< e.g. filter.cutoff_hz
+  double value = 0;
+  std::string note;
+};
+
 /// Everything a finished (or failed) trial hands to the store.
 struct TrialOutcome {
   bool ok = true;
@@ -44,6 +61,8 @@ struct TrialOutcome {
   std::vector<StageRecord> stages;
   std::vector<QualityRecord> quality;
   std::vector<SeriesRecord> series;
+  std::vector<EmgValidationRecord> emg;
+  std::vector<ChoiceRecord> choices;
   std::vector<std::string> warnings;
 };
 

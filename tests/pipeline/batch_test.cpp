@@ -89,7 +89,9 @@ fs::path write_manifest(const fs::path& dir, const Walk& w, int n, const std::st
                         const std::string& extra_params = "") {
   std::ostringstream m;
   m << "[experiment]\nname = \"test\"\nmodel = \"" << w.model.string() << "\"\noutput = \"out\"\n\n";
-  m << "[parameters.ik]\ntask_set = \"" << w.tasks.string() << "\"\n" << extra_params << "\n";
+  // the cutoff OpenSim's setups use, so that trial files equal run-tool's
+  m << "[parameters.filter]\ncutoff = \"fixed\"\n";
+  m << "[parameters.ik]\ntask_set = \"" << w.tasks.string() << "\"\nclean_markers = false\n" << extra_params << "\n";
   m << "[[subject]]\nid = \"S01\"\nmass_kg = 72.6\nmodel = \"" << w.model.string() << "\"\n\n";
   for (int i = 0; i < n; ++i) {
     char id[16];
@@ -322,7 +324,7 @@ TEST(Manifest, ReportsEveryProblemAtOnceWithFileKeyAndLine) {
   std::ofstream(dir / "manifest.toml") << "[experiment]\n"
                                           "name = \"bad\"\n"
                                           "model = \"model.osim\"\n"
-                                          "stages = [\"ik\", \"cmc\"]\n"
+                                          "stages = [\"ik\", \"rra\"]\n"
                                           "colour = \"blue\"\n"
                                           "[parameters.ik]\n"
                                           "acuracy = 1e-6\n"
@@ -345,7 +347,7 @@ TEST(Manifest, ReportsEveryProblemAtOnceWithFileKeyAndLine) {
     FAIL() << "no error";
   } catch (const ManifestError& e) {
     const std::string w = e.what();
-    EXPECT_NE(w.find(":4: experiment.stages: stage 'cmc' does not exist yet"), std::string::npos) << w;
+    EXPECT_NE(w.find(":4: experiment.stages: unknown stage 'rra'"), std::string::npos) << w;
     EXPECT_NE(w.find(":5: experiment.colour: unknown key"), std::string::npos) << w;
     EXPECT_NE(w.find(":7: parameters.ik.acuracy: unknown key"), std::string::npos) << w;
     EXPECT_NE(w.find("missing.trc' does not exist"), std::string::npos) << w;
