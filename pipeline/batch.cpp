@@ -102,6 +102,7 @@ std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::stri
     }
   }
   add("emg", t.emg);
+  if (const SubjectSpec* sub = m.subject(t.subject); sub && !sub->emg_mvc.empty()) add("emg_mvc", sub->emg_mvc);
   if (const SubjectSpec* sub = m.subject(t.subject); sub && m.has_stage("scale") && sub->model.empty()) {
     add("static", sub->static_trial);
     add("scale_setup", sub->scale_setup.empty() ? m.parameters.path("scale", "setup") : sub->scale_setup);
@@ -867,7 +868,17 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
             sm.emg_error[t.id] = e.what();
           }
         }
-        sm.emg_normaliser = emg_normaliser(envelopes);
+        if (!spec.emg_mvc.empty()) {
+          // the subject's MVC trial: its envelope peaks normalise every trial
+          try {
+            sm.emg_normaliser = emg_normaliser(process_emg(read_emg_file(spec.emg_mvc), eo).envelope);
+          } catch (const std::exception& e) {
+            for (const TrialSpec& t : m.trials)
+              if (t.subject == spec.id && !t.emg.empty()) sm.emg_error[t.id] = std::string("MVC trial: ") + e.what();
+          }
+        } else {
+          sm.emg_normaliser = emg_normaliser(envelopes);
+        }
       }
     } catch (const std::exception& e) {
       sm.error = e.what();

@@ -412,13 +412,14 @@ class ManifestLoader {
     std::set<std::string> seen;
     for (const auto& e : *a) {
       const toml::table& t = *e.as_table();
-      check_keys(t, {"id", "mass_kg", "height_m", "static", "scale_setup", "model"}, "subject.");
+      check_keys(t, {"id", "mass_kg", "height_m", "static", "scale_setup", "model", "emg_mvc"}, "subject.");
       SubjectSpec s;
       s.line = line_of(t);
       s.id = str(t, "id", "subject.id", true);
       s.mass_kg = num(t, "mass_kg", "subject.mass_kg");
       s.height_m = num(t, "height_m", "subject.height_m");
       s.static_trial = file(t, "static", "subject.static", false);
+      s.emg_mvc = file(t, "emg_mvc", "subject.emg_mvc", false);
       s.scale_setup = file(t, "scale_setup", "subject.scale_setup", false);
       s.model = file(t, "model", "subject.model", false);
       if (!s.id.empty() && !seen.insert(s.id).second) problem(s.line, "subject.id", "a second subject '" + s.id + "'");

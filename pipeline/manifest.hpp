@@ -64,6 +64,7 @@ struct SubjectSpec {
   std::string static_trial;  ///< resolved path, "" when absent
   std::string scale_setup;   ///< resolved path
   std::string model;         ///< an already scaled model (resolved), "" when absent
+  std::string emg_mvc;       ///< an MVC trial's EMG (resolved): the EMG normaliser; "" = the subject's peak
   int line = 0;
 };
 

@@ -379,3 +379,36 @@ TEST(Example, AnInjectedMarkerSwapIsFoundAndLeftOut) {
   EXPECT_LT(with, 1.0);
   EXPECT_LT(without, 1.0);
 }
+
+TEST(Example, AnMvcTrialNamedInTheManifestNormalisesTheEmg) {
+  // with an MVC trial for S01 (here: its T2_handheld EMG scaled by 0.5, so the MVC peaks are
+  // half those of that trial), the normalised envelope of that trial peaks at 2 on every
+  // channel, and r does not change (normalisation is a scale)
+  const fs::path& src = example();
+  const fs::path d = test::temp_dir("example_mvc") / "pointing";
+  fs::copy(src, d, fs::copy_options::recursive);
+  fs::remove_all(d / "out");
+  Table mvc = read_sto((d / "data/S01/T2_handheld_emg.sto").string());
+  mvc.data *= 0.5;
+  write_sto(mvc, (d / "data/S01/mvc_emg.sto").string());
+  std::string text = test::slurp(d / "manifest.toml");
+  const std::string key = "static = \"data/S01/static.trc\"\n";
+  text.replace(text.find(key), key.size(), key + "emg_mvc = \"data/S01/mvc_emg.sto\"\n");
+  std::ofstream(d / "manifest.toml") << text;
+  ASSERT_EQ(test::shell(run("run " + (d / "manifest.toml").string(), d.parent_path() / "run.txt")), 0)
+      << test::slurp(d.parent_path() / "run.txt");
+  const Table env = read_sto((d / "out/S01/T2_handheld/emg_envelope.sto").string());
+  for (const char* c : {"delt_ant", "biceps"}) {
+    const int k = env.column(c);
+    ASSERT_GE(k, 0);
+    double peak = 0;
+    for (Eigen::Index r = 0; r < env.rows(); ++r)
+      if (std::isfinite(env.data(r, k))) peak = std::max(peak, env.data(r, k));
+    EXPECT_GT(peak, 1.5) << c;   // resampled at the activations' times and delayed: near, not at, 2
+    EXPECT_LT(peak, 2.05) << c;
+  }
+  const std::string q = "SELECT e.r FROM emg_validation e JOIN trial_run tr ON tr.id = e.trial_run_id JOIN trial t ON "
+                        "t.id = tr.trial_id JOIN subject s ON s.id = t.subject_id WHERE s.name = 'S01' AND t.name = "
+                        "'T2_handheld' AND e.channel = 'delt_ant'";
+  EXPECT_NEAR(std::stod(query(d / "out/results.db", q)[0][0]), std::stod(query(src / "out/results.db", q)[0][0]), 1e-9);
+}
