@@ -74,24 +74,6 @@ CmcSetup read_cmc_setup(const SetupFile& s, CmcOptions base) {
   return o;
 }
 
-// keeps the first force of every name (appended force sets may repeat the model's reserves)
-Model without_duplicate_forces(const Model& in, RunToolReport& rep) {
-  std::set<std::string> seen;
-  std::vector<Force> kept;
-  for (const Force& f : in.forces) {
-    if (!seen.insert(f.name).second) {
-      rep.warnings.push_back("force '" + f.name + "' appears twice after force_set_files; the first is used");
-      continue;
-    }
-    kept.push_back(f);
-  }
-  if (kept.size() == in.forces.size()) return in;
-  Model m = in;
-  m.forces = std::move(kept);
-  m.finalize();
-  return m;
-}
-
 // the root of an OpenSim set file, with or without the OpenSimDocument wrapper
 pugi::xml_node set_root(const xml::Document& doc, const char* tag) {
   pugi::xml_node r = doc.root();
@@ -234,7 +216,7 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   Model model = ctx.load_model(s.model_file);
   for (std::size_t k = 0; k < s.force_set_files.size(); ++k)
     model = with_force_set(model, s.force_set_files[k], s.replace_force_set && k == 0);
-  model = without_duplicate_forces(model, rep);
+  model = without_duplicate_forces(model, rep.warnings);
   const int nq = model.nq();
 
   // desired kinematics: pad(60), lowpassFIR(50, cutoff), complete to every coordinate

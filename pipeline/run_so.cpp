@@ -91,24 +91,6 @@ SoSetup read_so_setup(const SetupFile& s) {
   return o;
 }
 
-// keeps the first force of every name (appended force sets repeat the model's reserves)
-Model without_duplicate_forces(const Model& in, std::vector<std::string>& warnings) {
-  Model m = in;
-  std::set<std::string> seen;
-  std::vector<Force> kept;
-  for (const Force& f : in.forces) {
-    if (!seen.insert(f.name).second) {
-      warnings.push_back("force '" + f.name + "' appears twice after force_set_files; the first is used");
-      continue;
-    }
-    kept.push_back(f);
-  }
-  if (kept.size() == in.forces.size()) return m;
-  m.forces = std::move(kept);
-  m.finalize();
-  return m;
-}
-
 // CoordinateLimitForce::computePotentialEnergy
 double coordinate_limit_energy(const Model& model, const Force& f, double q) {
   auto prop = [&](const char* k, double d) {

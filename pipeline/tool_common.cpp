@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <ostream>
+#include <set>
 
 #include "model/error.hpp"
 #include "model/function.hpp"
@@ -131,6 +132,23 @@ Eigen::VectorXd coordinate_reference(const Model& model, const Table& file, int 
   Eigen::VectorXd out(times.size());
   for (Eigen::Index i = 0; i < times.size(); ++i) out[i] = f->value(times[i]);
   return out;
+}
+
+Model without_duplicate_forces(const Model& in, std::vector<std::string>& warnings) {
+  Model m = in;
+  std::set<std::string> seen;
+  std::vector<Force> kept;
+  for (const Force& f : in.forces) {
+    if (!seen.insert(f.name).second) {
+      warnings.push_back("force '" + f.name + "' appears twice after force_set_files; the first is used");
+      continue;
+    }
+    kept.push_back(f);
+  }
+  if (kept.size() == in.forces.size()) return m;
+  m.forces = std::move(kept);
+  m.finalize();
+  return m;
 }
 
 }  // namespace cohort

@@ -53,4 +53,8 @@ Table coordinates_in_model_units(const Model& model, const Table& file, std::vec
 /// `cohort run-tool` for InverseDynamicsTool setups (pipeline/run_id.cpp).
 RunToolReport run_inverse_dynamics_tool(const SetupFile& setup, const RunToolOptions& options);
 
+/// The model with the first force of every name kept (force_set_files appended to a model may
+/// repeat its reserves); a warning per dropped duplicate.
+Model without_duplicate_forces(const Model& model, std::vector<std::string>& warnings);
+
 }  // namespace cohort
