@@ -109,6 +109,7 @@ std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::stri
     s += fmt::format("mass={} height={}\n", sub->mass_kg, sub->height_m);
   }
   if (t.time) s += fmt::format("time={} {}\n", t.time->first, t.time->second);
+  if (!t.time_event.empty()) s += "time_event=" + t.time_event + "\n";
   s += "stages=";
   for (const auto& st : m.stages) s += st + ",";
   return sha256(s);
@@ -404,8 +405,23 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
   return p.string();
 }
 
-TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model, const std::string& model_path,
+// The trial's time range from the C3D events that its manifest entry names
+std::optional<std::pair<double, double>> event_time_range(const TrialSpec& t) {
+  const std::size_t colon = t.time_event.find(':');
+  const std::string label = t.time_event.substr(0, colon);
+  const std::string context = colon == std::string::npos ? "" : t.time_event.substr(colon + 1);
+  const auto ranges = event_ranges(read_c3d(t.markers), label, context);
+  if (ranges.empty())
+    throw InputError(t.markers, 0, "no two consecutive events '" + label + "'" +
+                                       (context.empty() ? "" : " in context '" + context + "'") +
+                                       " for the trial's time range");
+  return ranges.front();
+}
+
+TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& model, const std::string& model_path,
                        const SubjectModel& sm, Progress& progress) {
+  TrialSpec resolved = spec;
+  const TrialSpec& t = resolved;
   const auto& reserves = sm.reserves;
   const Manifest& m = *sh.manifest;
   const ParameterSet& P = m.parameters;
@@ -425,6 +441,12 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& t, const Model& model,
   std::string stage;
   auto warn = [&](const std::string& w) { o.warnings.push_back(w); };
   try {
+    if (!spec.time_event.empty()) {
+      stage = "ik";
+      resolved.time = event_time_range(spec);
+      o.choices.push_back({"time.start_s", resolved.time->first, "from the C3D events '" + spec.time_event + "'"});
+      o.choices.push_back({"time.end_s", resolved.time->second, "from the C3D events '" + spec.time_event + "'"});
+    }
     IkStageOutput ik;
     Table id_forces;  // the ID generalized forces, for the reserve share of SO
     // the coordinates' low-pass cutoff before ID and SO: fixed, or chosen per trial

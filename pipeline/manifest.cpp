@@ -450,8 +450,15 @@ class ManifestLoader {
     tr.emg = f("emg");
     if (const toml::node* tn = t.get("time")) {
       const toml::array* a = tn->as_array();
-      if (!a || a->size() != 2 || !(*a)[0].is_number() || !(*a)[1].is_number()) {
-        problem(line_of(*tn), prefix + "time", "expected [start, end] in seconds");
+      const auto text = tn->value<std::string>();
+      if (text && text->rfind("event:", 0) == 0 && text->size() > 6) {
+        // the trial's time range from the events of its .c3d (resolved when the trial runs)
+        tr.time_event = text->substr(6);
+        if (!is_c3d_path(tr.markers))
+          problem(line_of(*tn), prefix + "time", "an event time range needs the markers in a .c3d file");
+      } else if (!a || a->size() != 2 || !(*a)[0].is_number() || !(*a)[1].is_number()) {
+        problem(line_of(*tn), prefix + "time",
+                "expected [start, end] in seconds, or \"event:LABEL\" / \"event:LABEL:CONTEXT\" (the markers' C3D events)");
       } else {
         const double t0 = *(*a)[0].value<double>(), t1 = *(*a)[1].value<double>();
         if (t0 > t1) problem(line_of(*tn), prefix + "time", "starts after it ends");

@@ -75,6 +75,9 @@ struct TrialSpec {
   std::string external_loads;
   std::string emg;
   std::optional<std::pair<double, double>> time;
+  /// "LABEL" or "LABEL:CONTEXT" when the time range is the first pair of consecutive such
+  /// events of the markers' .c3d (manifest time = "event:..."); "" otherwise
+  std::string time_event;
   std::map<std::string, std::string> condition;
   int line = 0;
   std::string key() const { return subject + "/" + id; }

@@ -564,8 +564,12 @@ TEST(C3dWalk, AManifestTakesTheC3dForMarkersAndExternalLoads) {
   ExternalLoads el = read_external_loads((dir / "subject01_walk1_grf.xml").string());
   el.datafile = "walk_grf.mot";
   table_io::write_file((tmp / "walk_grf.xml").string(), format_external_loads(el));
-  test::write_c3d(walk_as_c3d(trc, grf, true, Eigen::Matrix3d::Identity()), (tmp / "walk.c3d").string());
-  auto manifest = [&](const std::string& name, const std::string& markers, const std::string& loads) {
+  auto spec = walk_as_c3d(trc, grf, true, Eigen::Matrix3d::Identity());
+  // two right foot strikes: the trial's time range when the manifest says time = "event:..."
+  spec.events = {{"Foot Strike", "Right", 0.5}, {"Foot Off", "Left", 0.7}, {"Foot Strike", "Right", 1.5}};
+  test::write_c3d(spec, (tmp / "walk.c3d").string());
+  auto manifest = [&](const std::string& name, const std::string& markers, const std::string& loads,
+                      const std::string& time = "[0.5, 1.5]") {
     std::ostringstream m;
     m << "[experiment]\nname = \"" << name << "\"\nmodel = \"" << (dir / "OutputReference/subject01_simbody.osim").string()
       << "\"\noutput = \"" << name << "\"\nstages = [\"ik\", \"id\"]\n\n"
@@ -573,7 +577,7 @@ TEST(C3dWalk, AManifestTakesTheC3dForMarkersAndExternalLoads) {
       << "[parameters.filter]\ncutoff = \"fixed\"\n[parameters.ik]\ntask_set = \""
       << (dir / "subject01_Setup_IK.xml").string() << "\"\n\n[[subject]]\nid = \"S01\"\nmass_kg = 72.6\n\n"
       << "[[trial]]\nsubject = \"S01\"\nid = \"walk\"\nmarkers = \"" << markers << "\"\nexternal_loads = \"" << loads
-      << "\"\ntime = [0.5, 1.5]\n";
+      << "\"\ntime = " << time << "\n";
     const fs::path p = tmp / (name + ".toml");
     table_io::write_file(p.string(), m.str());
     BatchOptions o;
@@ -585,6 +589,10 @@ TEST(C3dWalk, AManifestTakesTheC3dForMarkersAndExternalLoads) {
   const fs::path ref = manifest("files", "walk.trc", "walk_grf.xml");
   const fs::path got = manifest("c3d", "walk.c3d", "walk.c3d");
   ASSERT_TRUE(fs::exists(got / "c3d_grf.mot"));
+  // the time range from the C3D's events gives the same files
+  const fs::path by_events = manifest("events", "walk.c3d", "walk.c3d", "\"event:Foot Strike:Right\"");
+  for (const char* file : {"ik.mot", "id.sto"})
+    EXPECT_EQ(test::slurp(got / file), test::slurp(by_events / file)) << file;
   for (const char* file : {"ik.mot", "id.sto"}) {
     const Table a = read_sto((ref / file).string()), b = read_sto((got / file).string());
     ASSERT_EQ(a.rows(), b.rows()) << file;
