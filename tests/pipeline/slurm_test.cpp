@@ -4,7 +4,9 @@
 // trials (`cohort slurm --failed --submit`), and a rerun task whose cohort is killed with
 // SIGKILL mid-trial and resubmitted. Skipped, with the reason, only where Slurm cannot start.
 #include <gtest/gtest.h>
+#include <fcntl.h>
 #include <sqlite3.h>
+#include <sys/file.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -62,6 +64,11 @@ class LocalSlurm {
     for (const char* b : {"/usr/sbin/slurmctld", "/usr/sbin/slurmd", "/usr/sbin/munged", "/usr/bin/sbatch", "/usr/bin/squeue"})
       if (!fs::exists(b)) return std::string(b) + " is not installed (Debian packages slurm-wlm and munge)";
     if (geteuid() != 0) return "starting slurmctld, slurmd and munged needs root";
+    // one local Slurm on this machine at a time: ctest runs the tests of this file in parallel
+    // processes, and their daemons would share the ports; the lock is held until this
+    // process's Slurm is shut down at exit
+    lock_fd_ = ::open("/tmp/cohort-test-slurm.lock", O_RDWR | O_CREAT, 0644);
+    if (lock_fd_ < 0 || flock(lock_fd_, LOCK_EX) != 0) return "cannot take /tmp/cohort-test-slurm.lock";
     char host[256] = {0};
     gethostname(host, sizeof host - 1);
     std::string h = host;
@@ -114,10 +121,20 @@ class LocalSlurm {
     sh("scontrol shutdown > /dev/null 2>&1");
     for (const char* pid : {"slurmd.pid", "slurmctld.pid"})
       if (fs::exists(dir_ / pid)) sh("kill " + slurp(dir_ / pid) + " > /dev/null 2>&1");
+    // wait (up to 10 s) until the daemons have exited before the next process may start its own
+    for (int i = 0; i < 50; ++i) {
+      bool alive = false;
+      for (const char* pid : {"slurmd.pid", "slurmctld.pid"})
+        if (fs::exists(dir_ / pid)) alive = alive || sh("kill -0 " + slurp(dir_ / pid) + " > /dev/null 2>&1") == 0;
+      if (!alive) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
     unsetenv("SLURM_CONF");
+    if (lock_fd_ >= 0) ::close(lock_fd_);  // after the daemons are gone
   }
 
  private:
+  int lock_fd_ = -1;
   fs::path dir_;
   std::string conf_;
   bool started_ = false;
