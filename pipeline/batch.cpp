@@ -506,6 +506,10 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
                              fmt::format("residual analysis of the markers: noise {:.3g} mm{}", 1000 * ra.noise_rms,
                                          ra.clamped ? fmt::format(", clamped to [{}, {}] Hz", ro.min_cutoff_hz, ro.max_cutoff_hz) : "")});
       }
+      // without a time range the later stages cover the kinematics' span (not OpenSim's padded
+      // rows, nor the AnalyzeTool's default final_time of 1 s)
+      if (!resolved.time && ik.motion.rows() > 1)
+        resolved.time = std::make_pair(ik.motion.time[0], ik.motion.time[ik.motion.rows() - 1]);
       record_quality(o, "ik_marker_error_max_m", ik.worst_max, P.number("quality", "marker_error_max_m"));
       record_quality(o, "ik_marker_error_rms_m", ik.worst_rms, P.number("quality", "marker_error_rms_m"));
     }

@@ -567,8 +567,10 @@ SynthSummary synthesize_example(const SynthOptions& o, std::ostream* progress) {
         }
         job.toml = fmt::format(
             "\n[[trial]]\nsubject = \"{}\"\nid = \"{}\"\nmarkers = \"data/{}/{}.trc\"\n{}emg = \"data/{}/{}_emg.sto\"\n"
-            "condition = {{ device = \"{}\", target = \"{}\" }}\n",
-            s.id, trial, s.id, trial, loads_line, s.id, trial, device, kTargets[job.target].name);
+            "condition = {{ device = \"{}\", target = \"{}\"{} }}\n",
+            s.id, trial, s.id, trial, loads_line, s.id, trial, device, kTargets[job.target].name,
+            // repetitions as sessions: a condition with no difference built in
+            o.repetitions > 1 ? fmt::format(", session = \"{}\"", job.rep + 1) : std::string());
         if (progress) {
 #pragma omp critical(synth_progress)
           *progress << fmt::format("synth: {}/{}: within {:.2f} deg of the reference, {} infeasible control steps\n",

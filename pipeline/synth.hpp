@@ -34,7 +34,7 @@ struct SynthOptions {
   unsigned seed = 1;
   int subjects = 4;
   int targets = 4;           ///< how many of the built-in target postures (1..4)
-  int repetitions = 1;       ///< trials per target and device
+  int repetitions = 1;       ///< trials per target and device; > 1 adds condition `session` (no difference built in)
   double duration_s = 1.6;   ///< per trial
   double marker_rate_hz = 100;
   double emg_rate_hz = 1000;

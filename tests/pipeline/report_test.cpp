@@ -507,4 +507,108 @@ TEST(Report, ManyTrialsFromCopiedRows) {
 }
 
 }  // namespace
+
+// ---- the bundled example --------------------------------------------------------------------
+
+// a small bundled example (cohort synth), run through the chain; `drop_cmc` leaves stage cmc out
+fs::path run_example(const std::string& tag, const std::string& synth_args, bool drop_cmc) {
+  const fs::path d = test::temp_dir(tag) / "example";
+  EXPECT_EQ(sh(cohort_cmd("synth " + d.string() + " --model " + std::string(COHORT_SOURCE_DIR) +
+                              "/datasets/models/upper_limb.osim " + synth_args,
+                          d.parent_path() / "synth.txt")),
+            0)
+      << slurp(d.parent_path() / "synth.txt");
+  if (drop_cmc) {
+    std::string m = slurp(d / "manifest.toml");
+    const std::string with = "\"so\", \"cmc\", \"emg\"";
+    m.replace(m.find(with), with.size(), "\"so\", \"emg\"");
+    std::ofstream(d / "manifest.toml") << m;
+  }
+  EXPECT_EQ(sh(cohort_cmd("run " + (d / "manifest.toml").string(), d.parent_path() / "run.txt")), 0)
+      << slurp(d.parent_path() / "run.txt");
+  return d;
+}
+
+TEST(Report, TheBundledExampleOpensInHeadlessChromium) {
+  const std::string chromium = chromium_binary();
+  if (chromium.empty()) {
+    if (std::getenv("CI")) FAIL() << "chromium is not installed, and CI is set (scripts/packages-test.txt lists it)";
+    GTEST_SKIP() << "Report.TheBundledExampleOpensInHeadlessChromium: chromium is not installed (apt-get install chromium)";
+  }
+  const fs::path d = run_example("report-example", "--subjects 2 --targets 1", false);
+  const fs::path out = d.parent_path() / "report";
+  ASSERT_EQ(sh(cohort_cmd("report " + (d / "out/results.db").string() + " --out " + out.string(), d.parent_path() / "log.txt")), 0)
+      << slurp(d.parent_path() / "log.txt");
+  const fs::path art = artifacts_dir();
+  fs::create_directories(art);
+  const std::string flags = " --headless --disable-gpu --no-sandbox --no-first-run --disable-extensions --user-data-dir=" +
+                            (d.parent_path() / "chromium-profile").string() + " --enable-logging=stderr --v=0 ";
+  std::vector<fs::path> pages{out / "index.html", out / "population_device.html"};
+  for (const auto& f : fs::directory_iterator(out / "trials")) pages.push_back(f.path());
+  ASSERT_EQ(pages.size(), 6u);  // 2 subjects x 1 target x 2 devices
+  int n = 0;
+  for (const auto& p : pages) {
+    const fs::path dom = d.parent_path() / ("dom" + std::to_string(n) + ".html");
+    const fs::path err = d.parent_path() / ("err" + std::to_string(n++) + ".txt");
+    ASSERT_EQ(sh("timeout 120 " + chromium + flags + "--dump-dom file://" + p.string() + " > " + dom.string() + " 2> " +
+                 err.string()),
+              0)
+        << slurp(err);
+    const std::string log = slurp(err);
+    EXPECT_EQ(log.find("CONSOLE"), std::string::npos) << p << ":\n" << log;
+    EXPECT_EQ(log.find("Failed to load"), std::string::npos) << p << ":\n" << log;
+    const std::string html = slurp(dom);
+    EXPECT_NE(html.find("</main>"), std::string::npos) << p;
+    expect_plots_have_data(html, p.filename().string() + " (Chromium's DOM)");
+  }
+  const fs::path trial = pages.back();
+  for (const auto& [page, png] : {std::pair{out / "index.html", art / "example_overview.png"},
+                                  std::pair{trial, art / "example_trial.png"}}) {
+    fs::remove(png);
+    ASSERT_EQ(sh("cd " + art.string() + " && timeout 120 " + chromium + flags +
+                 "--hide-scrollbars --window-size=1366,4200 --screenshot=" + png.string() + " file://" + page.string() +
+                 " > /dev/null 2>&1"),
+              0);
+    ASSERT_TRUE(fs::exists(png)) << png;
+    EXPECT_GT(fs::file_size(png), 20000u) << png << " looks empty";
+    std::cout << "screenshot: " << png.string() << "\n";
+  }
+}
+
+TEST(Stats, TheExampleDeviceDifferenceIsFoundAndSessionsDoNotDiffer) {
+  // the generator builds in a difference between devices (the handheld device's weight on the
+  // hand) and none between sessions (repetitions of the same reaches): over seeds, the
+  // repeated-measures ANOVA on each muscle's peak SO activation finds the first for the muscles
+  // that carry the arm, and rejects "no session difference" at about its nominal 5 %
+  int session_tests = 0, session_rejections = 0, device_tests = 0, device_found = 0;
+  for (int seed = 1; seed <= 4; ++seed) {
+    const fs::path d = run_example("stats-example-" + std::to_string(seed),
+                                   "--subjects 6 --targets 1 --repetitions 2 --duration 1.2 --seed " + std::to_string(seed),
+                                   true);
+    const fs::path db = d / "out/results.db";
+    for (const char* key : {"session", "device"}) {
+      const fs::path csv = d.parent_path() / (std::string(key) + ".csv");
+      ASSERT_EQ(sh(cohort_cmd("stats " + db.string() + " --compare condition." + key + " --outcome so_peak --csv", csv)), 0)
+          << slurp(csv);
+      for (const auto& r : read_csv(slurp(csv))) {
+        if (r.size() < 13 || r[1] != "rm_anova" || r[11].empty()) continue;
+        const double p = std::stod(r[11]);
+        if (std::string(key) == "session") {
+          ++session_tests;
+          session_rejections += p < 0.05;
+        } else if (r[0] == "DELT1" || r[0] == "DELT2" || r[0] == "SUPSP" || r[0] == "BIClong" || r[0] == "BRA") {
+          ++device_tests;
+          device_found += p < 0.05;
+        }
+      }
+    }
+  }
+  std::cout << "sessions: " << session_rejections << " of " << session_tests << " muscle tests at p < 0.05; devices: "
+            << device_found << " of " << device_tests << "\n";
+  ASSERT_GT(session_tests, 30);
+  // nominal 5 %; the muscles of one experiment are correlated, so the band is wide
+  EXPECT_LE(session_rejections, static_cast<int>(0.15 * session_tests));
+  EXPECT_GE(device_found, static_cast<int>(0.9 * device_tests));
+}
+
 }  // namespace cohort
