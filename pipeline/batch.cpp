@@ -29,6 +29,7 @@
 #include "pipeline/emg_io.hpp"
 #include "solvers/emg.hpp"
 #include "solvers/marker_cleaning.hpp"
+#include "solvers/marker_names.hpp"
 #include "solvers/residual_analysis.hpp"
 #include "pipeline/external_loads.hpp"
 #include "pipeline/run_scale.hpp"
@@ -456,6 +457,16 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       progress.stage(key, stage);
       const auto t0 = Clock::now();
       MarkerTable trc = read_markers_file(t.markers, c3d_options(P));  // .trc or .c3d
+      if (P.boolean("ik", "match_marker_names")) {
+        // data names in other spellings of the model's (subject prefixes, case, separators)
+        std::string note;
+        const auto renames = match_marker_names(model, trc.names);
+        for (const auto& [from, to] : renames) {
+          std::replace(trc.names.begin(), trc.names.end(), from, to);
+          note += (note.empty() ? "" : "; ") + from + " -> " + to;
+        }
+        if (!renames.empty()) o.choices.push_back({"ik.renamed_markers", static_cast<double>(renames.size()), note});
+      }
       if (P.boolean("ik", "clean_markers")) {
         MarkerCleaningOptions co;
         co.tolerance_m = P.number("ik", "outlier_tolerance_m");

@@ -412,3 +412,25 @@ TEST(Example, AnMvcTrialNamedInTheManifestNormalisesTheEmg) {
                         "'T2_handheld' AND e.channel = 'delt_ant'";
   EXPECT_NEAR(std::stod(query(d / "out/results.db", q)[0][0]), std::stod(query(src / "out/results.db", q)[0][0]), 1e-9);
 }
+
+TEST(Example, MarkerNamesInAnotherSpellingAreMatchedToTheModel) {
+  // S01/T1_handheld's markers relabelled as tracking software writes them ("P1:r_acr" for
+  // R_ACR): matched back, the trial's IK is the same as from the model's names
+  const fs::path& src = example();
+  const fs::path d = test::temp_dir("example_names") / "pointing";
+  fs::copy(src, d, fs::copy_options::recursive);
+  fs::remove_all(d / "out");
+  MarkerTable trc = read_trc((d / "data/S01/T1_handheld.trc").string());
+  for (auto& n : trc.names) {
+    std::string l;
+    for (char c : n) l += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    n = "P1:" + l;
+  }
+  write_trc(trc, (d / "data/S01/T1_handheld.trc").string());
+  ASSERT_EQ(test::shell(run("run " + (d / "manifest.toml").string(), d.parent_path() / "run.txt")), 0)
+      << test::slurp(d.parent_path() / "run.txt");
+  EXPECT_EQ(test::slurp(d / "out/S01/T1_handheld/ik.mot"), test::slurp(src / "out/S01/T1_handheld/ik.mot"));
+  const auto renamed = query(d / "out/results.db", "SELECT value FROM choice WHERE name = 'ik.renamed_markers'");
+  ASSERT_EQ(renamed.size(), 1u);
+  EXPECT_EQ(renamed[0][0], "18.0");
+}
