@@ -301,29 +301,16 @@ fs::path artifacts_dir() {
   return fs::path(COHORT_BINARY).parent_path() / "test-artifacts/report";
 }
 
-TEST(Report, OpensInHeadlessChromiumWithoutConsoleErrors) {
-  const std::string chromium = chromium_binary();
-  if (chromium.empty()) {
-    if (std::getenv("CI")) FAIL() << "chromium is not installed, and CI is set (scripts/packages-test.txt lists it)";
-    GTEST_SKIP() << "Report.OpensInHeadlessChromiumWithoutConsoleErrors: chromium is not installed "
-                    "(apt-get install chromium)";
-  }
-  REQUIRE_EXPERIMENT();
-  const fs::path db = copy_db(E, "report-chromium");
-  add_emg(db);
-  const fs::path out = db.parent_path() / "report";
-  ASSERT_EQ(sh(cohort_cmd("report " + db.string() + " --out " + out.string(), db.parent_path() / "log.txt")), 0);
-  const fs::path art = artifacts_dir();
-  fs::create_directories(art);
-  const std::string flags =
-      " --headless --disable-gpu --no-sandbox --no-first-run --disable-extensions --user-data-dir=" +
-      (db.parent_path() / "chromium-profile").string() + " --enable-logging=stderr --v=0 ";
-  std::vector<fs::path> pages{out / "index.html", out / "population_speed.html"};
-  for (const auto& f : fs::directory_iterator(out / "trials")) pages.push_back(f.path());
+// Opens each page in headless Chromium: no console message, no failed load, and every plot of
+// the DOM Chromium built has its data; then screenshots (page, png) kept as artifacts
+void check_in_chromium(const std::string& chromium, const fs::path& work, const std::vector<fs::path>& pages,
+                       const std::vector<std::pair<fs::path, fs::path>>& screenshots) {
+  const std::string flags = " --headless --disable-gpu --no-sandbox --no-first-run --disable-extensions --user-data-dir=" +
+                            (work / "chromium-profile").string() + " --enable-logging=stderr --v=0 ";
   int n = 0;
   for (const auto& p : pages) {
-    const fs::path dom = db.parent_path() / ("dom" + std::to_string(n) + ".html");
-    const fs::path err = db.parent_path() / ("err" + std::to_string(n++) + ".txt");
+    const fs::path dom = work / ("dom" + std::to_string(n) + ".html");
+    const fs::path err = work / ("err" + std::to_string(n++) + ".txt");
     ASSERT_EQ(sh("timeout 120 " + chromium + flags + "--dump-dom file://" + p.string() + " > " + dom.string() + " 2> " +
                  err.string()),
               0)
@@ -337,17 +324,37 @@ TEST(Report, OpensInHeadlessChromiumWithoutConsoleErrors) {
     EXPECT_NE(html.find("</main>"), std::string::npos) << p;
     expect_plots_have_data(html, p.filename().string() + " (Chromium's DOM)");
   }
-  // screenshots of the overview and of a trial page, kept as artifacts
-  for (const auto& [page, png] : {std::pair{out / "index.html", art / "overview.png"},
-                                  std::pair{out / "trials/0002_S01_walk_slow.html", art / "trial_S01_walk_slow.png"}}) {
+  for (const auto& [page, png] : screenshots) {
+    fs::create_directories(png.parent_path());
     fs::remove(png);
-    ASSERT_EQ(sh("cd " + art.string() + " && timeout 120 " + chromium + flags + "--hide-scrollbars --window-size=1366,4200 --screenshot=" +
-                 png.string() + " file://" + page.string() + " > /dev/null 2>&1"),
+    ASSERT_EQ(sh("cd " + png.parent_path().string() + " && timeout 120 " + chromium + flags +
+                 "--hide-scrollbars --window-size=1366,4200 --screenshot=" + png.string() + " file://" + page.string() +
+                 " > /dev/null 2>&1"),
               0);
     ASSERT_TRUE(fs::exists(png)) << png;
     EXPECT_GT(fs::file_size(png), 20000u) << png << " looks empty";
     std::cout << "screenshot: " << png.string() << "\n";
   }
+}
+
+TEST(Report, OpensInHeadlessChromiumWithoutConsoleErrors) {
+  const std::string chromium = chromium_binary();
+  if (chromium.empty()) {
+    if (std::getenv("CI")) FAIL() << "chromium is not installed, and CI is set (scripts/packages-test.txt lists it)";
+    GTEST_SKIP() << "Report.OpensInHeadlessChromiumWithoutConsoleErrors: chromium is not installed "
+                    "(apt-get install chromium)";
+  }
+  REQUIRE_EXPERIMENT();
+  const fs::path db = copy_db(E, "report-chromium");
+  add_emg(db);
+  const fs::path out = db.parent_path() / "report";
+  ASSERT_EQ(sh(cohort_cmd("report " + db.string() + " --out " + out.string(), db.parent_path() / "log.txt")), 0);
+  std::vector<fs::path> pages{out / "index.html", out / "population_speed.html"};
+  for (const auto& f : fs::directory_iterator(out / "trials")) pages.push_back(f.path());
+  const fs::path art = artifacts_dir();
+  check_in_chromium(chromium, db.parent_path(), pages,
+                    {{out / "index.html", art / "overview.png"},
+                     {out / "trials/0002_S01_walk_slow.html", art / "trial_S01_walk_slow.png"}});
 }
 
 // ---- stats --compare, --by muscle, --pass-only --------------------------------------------------
@@ -539,40 +546,12 @@ TEST(Report, TheBundledExampleOpensInHeadlessChromium) {
   const fs::path out = d.parent_path() / "report";
   ASSERT_EQ(sh(cohort_cmd("report " + (d / "out/results.db").string() + " --out " + out.string(), d.parent_path() / "log.txt")), 0)
       << slurp(d.parent_path() / "log.txt");
-  const fs::path art = artifacts_dir();
-  fs::create_directories(art);
-  const std::string flags = " --headless --disable-gpu --no-sandbox --no-first-run --disable-extensions --user-data-dir=" +
-                            (d.parent_path() / "chromium-profile").string() + " --enable-logging=stderr --v=0 ";
   std::vector<fs::path> pages{out / "index.html", out / "population_device.html"};
   for (const auto& f : fs::directory_iterator(out / "trials")) pages.push_back(f.path());
   ASSERT_EQ(pages.size(), 6u);  // 2 subjects x 1 target x 2 devices
-  int n = 0;
-  for (const auto& p : pages) {
-    const fs::path dom = d.parent_path() / ("dom" + std::to_string(n) + ".html");
-    const fs::path err = d.parent_path() / ("err" + std::to_string(n++) + ".txt");
-    ASSERT_EQ(sh("timeout 120 " + chromium + flags + "--dump-dom file://" + p.string() + " > " + dom.string() + " 2> " +
-                 err.string()),
-              0)
-        << slurp(err);
-    const std::string log = slurp(err);
-    EXPECT_EQ(log.find("CONSOLE"), std::string::npos) << p << ":\n" << log;
-    EXPECT_EQ(log.find("Failed to load"), std::string::npos) << p << ":\n" << log;
-    const std::string html = slurp(dom);
-    EXPECT_NE(html.find("</main>"), std::string::npos) << p;
-    expect_plots_have_data(html, p.filename().string() + " (Chromium's DOM)");
-  }
-  const fs::path trial = pages.back();
-  for (const auto& [page, png] : {std::pair{out / "index.html", art / "example_overview.png"},
-                                  std::pair{trial, art / "example_trial.png"}}) {
-    fs::remove(png);
-    ASSERT_EQ(sh("cd " + art.string() + " && timeout 120 " + chromium + flags +
-                 "--hide-scrollbars --window-size=1366,4200 --screenshot=" + png.string() + " file://" + page.string() +
-                 " > /dev/null 2>&1"),
-              0);
-    ASSERT_TRUE(fs::exists(png)) << png;
-    EXPECT_GT(fs::file_size(png), 20000u) << png << " looks empty";
-    std::cout << "screenshot: " << png.string() << "\n";
-  }
+  const fs::path art = artifacts_dir();
+  check_in_chromium(chromium, d.parent_path(), pages,
+                    {{out / "index.html", art / "example_overview.png"}, {pages.back(), art / "example_trial.png"}});
 }
 
 TEST(Stats, TheExampleDeviceDifferenceIsFoundAndSessionsDoNotDiffer) {
