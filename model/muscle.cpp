@@ -333,8 +333,7 @@ RigidTendonFiber rigid_tendon_fiber(const MuscleModel& m, double lmt, double vmt
       const double ca = std::min(1.0, std::max(m.minimum_activation, a));
       r.norm_fiber_length = std::max(m.minimum_fiber_length, r.fiber_length) / lopt;
       r.norm_fiber_velocity = r.fiber_velocity / vscale;
-      const double x = (r.norm_fiber_length - 1) * (r.norm_fiber_length - 1);
-      r.active_force_length = std::exp(-x / m.kshape_active);
+      r.active_force_length = thelen_active_force_length(m, r.norm_fiber_length);
       r.force_velocity = thelen_fv_inverse(m, ca, r.active_force_length, r.norm_fiber_velocity);
       r.active_force = m.max_isometric_force * ca * r.active_force_length * r.force_velocity * std::cos(r.pennation);
       return r;

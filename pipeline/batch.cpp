@@ -406,12 +406,13 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
   return p.string();
 }
 
-// The trial's time range from the C3D events that its manifest entry names
-std::optional<std::pair<double, double>> event_time_range(const TrialSpec& t) {
+// The trial's time range from the C3D events that its manifest entry names (`c3d`: its markers'
+// file, read once for both)
+std::optional<std::pair<double, double>> event_time_range(const TrialSpec& t, const C3dFile& c3d) {
   const std::size_t colon = t.time_event.find(':');
   const std::string label = t.time_event.substr(0, colon);
   const std::string context = colon == std::string::npos ? "" : t.time_event.substr(colon + 1);
-  const auto ranges = event_ranges(read_c3d(t.markers), label, context);
+  const auto ranges = event_ranges(c3d, label, context);
   if (ranges.empty())
     throw InputError(t.markers, 0, "no two consecutive events '" + label + "'" +
                                        (context.empty() ? "" : " in context '" + context + "'") +
@@ -442,9 +443,11 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
   std::string stage;
   auto warn = [&](const std::string& w) { o.warnings.push_back(w); };
   try {
+    std::optional<C3dFile> markers_c3d;  // the markers' .c3d when its events give the time range
     if (!spec.time_event.empty()) {
       stage = "ik";
-      resolved.time = event_time_range(spec);
+      markers_c3d = read_c3d(spec.markers);
+      resolved.time = event_time_range(spec, *markers_c3d);
       o.choices.push_back({"time.start_s", resolved.time->first, "from the C3D events '" + spec.time_event + "'"});
       o.choices.push_back({"time.end_s", resolved.time->second, "from the C3D events '" + spec.time_event + "'"});
     }
@@ -456,7 +459,8 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       stage = "ik";
       progress.stage(key, stage);
       const auto t0 = Clock::now();
-      MarkerTable trc = read_markers_file(t.markers, c3d_options(P));  // .trc or .c3d
+      MarkerTable trc = markers_c3d ? c3d_markers(*markers_c3d, c3d_options(P))
+                                    : read_markers_file(t.markers, c3d_options(P));  // .trc or .c3d
       if (P.boolean("ik", "match_marker_names")) {
         // data names in other spellings of the model's (subject prefixes, case, separators)
         std::string note;

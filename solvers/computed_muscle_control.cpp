@@ -2,9 +2,7 @@
 // CVODE integrator. See computed_muscle_control.hpp.
 #include "solvers/computed_muscle_control.hpp"
 
-#include <IpStdCInterface.h>
 #include <cvode/cvode.h>
-#include <dlfcn.h>
 #include <nvector/nvector_serial.h>
 #include <sundials/sundials_context.h>
 #include <sunlinsol/sunlinsol_dense.h>
@@ -23,11 +21,10 @@
 #include "model/error.hpp"
 #include "model/geometry_path.hpp"
 #include "model/kinematics.hpp"
+#include "solvers/ipopt_library.hpp"
 #include "solvers/static_optimization.hpp"
 
 namespace cohort {
-
-std::mutex& ipopt_mutex();  // solvers/static_optimization.cpp: every Ipopt call of the process
 
 std::string CmcOptions::validate() const {
   if (!(time_window > 0)) return "cmc_time_window must be > 0";
@@ -318,40 +315,19 @@ Eigen::VectorXd box_qp(const Eigen::MatrixXd& H, const Eigen::VectorXd& g, const
 // nlp_scaling_max_gradient 100, started from the previous window's forces and multipliers
 // (CMCTool's settings of SimTK::Optimizer's InteriorPoint). Its loose optimum, not the exact
 // one, is what OpenSim's results carry. Ipopt is opened with dlopen, as static optimization
-// opens it (solvers/static_optimization.cpp; COHORT_IPOPT_LIBRARY from the build).
+// opens it (solvers/ipopt_library.hpp).
 
-struct CmcIpopt {
-  decltype(&::CreateIpoptProblem) create = nullptr;
-  decltype(&::FreeIpoptProblem) free = nullptr;
-  decltype(&::AddIpoptStrOption) str_option = nullptr;
-  decltype(&::AddIpoptNumOption) num_option = nullptr;
-  decltype(&::AddIpoptIntOption) int_option = nullptr;
-  decltype(&::IpoptSolve) solve = nullptr;
-};
-
-// the caller holds ipopt_mutex(); nullptr when the library cannot be opened
-const CmcIpopt* cmc_ipopt() {
-  static CmcIpopt lib;
-  static int state = 0;  // 0 not tried, 1 loaded, -1 unavailable
-  if (state) return state > 0 ? &lib : nullptr;
-  state = -1;
-  void* h = nullptr;
-  for (const char* name : {COHORT_IPOPT_LIBRARY, COHORT_IPOPT_SONAME})
-    if ((h = dlopen(name, RTLD_NOW | RTLD_LOCAL))) break;
-  if (!h) return nullptr;
-  bool ok = true;
-  auto sym = [&](auto& fn, const char* name) {
-    fn = reinterpret_cast<std::remove_reference_t<decltype(fn)>>(dlsym(h, name));
-    ok = ok && fn;
-  };
-  sym(lib.create, "CreateIpoptProblem");
-  sym(lib.free, "FreeIpoptProblem");
-  sym(lib.str_option, "AddIpoptStrOption");
-  sym(lib.num_option, "AddIpoptNumOption");
-  sym(lib.int_option, "AddIpoptIntOption");
-  sym(lib.solve, "IpoptSolve");
-  if (ok) state = 1;
-  return ok ? &lib : nullptr;
+// Ipopt when it can be opened, else nullptr (the exact QP is used then); the caller holds
+// ipopt_mutex(). A failure to open it is not retried in every window.
+const IpoptLibrary* cmc_ipopt() {
+  static bool unavailable = false;
+  if (unavailable) return nullptr;
+  try {
+    return &ipopt_library();
+  } catch (const std::runtime_error&) {
+    unavailable = true;
+    return nullptr;
+  }
 }
 
 struct FastTarget {
@@ -489,7 +465,7 @@ struct Runner {
       xu[j] = std::max(lo[j] * F[j], hi[j] * F[j]);
     }
     std::lock_guard<std::mutex> lock(ipopt_mutex());
-    const CmcIpopt* ip = cmc_ipopt();
+    const IpoptLibrary* ip = cmc_ipopt();
     if (!ip) return false;
     IpoptProblem prob = ip->create(n, xl.data(), xu.data(), m, gl.data(), gu.data(), n * m, 0, 0, &ft_f, &ft_g,
                                    &ft_grad, &ft_jac, &ft_h);

@@ -2,11 +2,8 @@
 // dense QP for p = 2. See static_optimization.hpp.
 #include "solvers/static_optimization.hpp"
 
-// Ipopt's C interface, declarations only: the library is opened with dlopen at the first frame
-// that needs Ipopt, so that a process which never reaches Ipopt (IK, ID, scaling, the QP) does
-// not load Ipopt, MUMPS, SCOTCH and METIS at start-up (about a third of the process start time
-// of `cohort run-tool`).
-#include <IpStdCInterface.h>
+// Ipopt is opened with dlopen at the first frame that needs it (solvers/ipopt_library.hpp): about
+// a third of the process start time of `cohort run-tool` was loading it and its dependencies.
 #include <dlfcn.h>
 
 #include <mutex>
@@ -22,6 +19,7 @@
 #include "model/error.hpp"
 #include "model/geometry_path.hpp"
 #include "model/kinematics.hpp"
+#include "solvers/ipopt_library.hpp"
 
 namespace cohort {
 
@@ -124,19 +122,8 @@ Bool ipopt_intermediate(Index alg_mod, Index iter_count, Number, Number, Number,
   return TRUE;
 }
 
-// the functions of Ipopt's C interface, resolved once from the shared library
-struct IpoptLibrary {
-  decltype(&::CreateIpoptProblem) create = nullptr;
-  decltype(&::FreeIpoptProblem) free = nullptr;
-  decltype(&::AddIpoptStrOption) str_option = nullptr;
-  decltype(&::AddIpoptNumOption) num_option = nullptr;
-  decltype(&::AddIpoptIntOption) int_option = nullptr;
-  decltype(&::SetIntermediateCallback) intermediate = nullptr;
-  decltype(&::IpoptSolve) solve = nullptr;
-};
+}  // namespace
 
-// opens Ipopt (COHORT_IPOPT_LIBRARY: its file, from the build) at the first call; the caller
-// holds ipopt_mutex(). A missing library or symbol is a std::runtime_error naming it.
 const IpoptLibrary& ipopt_library() {
   static IpoptLibrary lib;
   static bool loaded = false;
@@ -163,8 +150,6 @@ const IpoptLibrary& ipopt_library() {
   loaded = true;
   return lib;
 }
-
-}  // namespace
 
 // Debian's Ipopt solves its linear systems with sequential MUMPS, which keeps global state and
 // is not thread-safe: every Ipopt call of the process goes through this lock (the parallel
