@@ -67,8 +67,18 @@ class LocalSlurm {
     // one local Slurm on this machine at a time: ctest runs the tests of this file in parallel
     // processes, and their daemons would share the ports; the lock is held until this
     // process's Slurm is shut down at exit
-    lock_fd_ = ::open("/tmp/cohort-test-slurm.lock", O_RDWR | O_CREAT, 0644);
-    if (lock_fd_ < 0 || flock(lock_fd_, LOCK_EX) != 0) return "cannot take /tmp/cohort-test-slurm.lock";
+    // O_CLOEXEC: the daemons started below must not inherit (and so hold) the lock
+    lock_fd_ = ::open("/tmp/cohort-test-slurm.lock", O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (lock_fd_ < 0) return "cannot open /tmp/cohort-test-slurm.lock";
+    bool locked = false;  // waited for, but never for ever: a holder that does not let go is named
+    for (int i = 0; i < 3000 && !locked; ++i) {
+      locked = flock(lock_fd_, LOCK_EX | LOCK_NB) == 0;
+      if (!locked) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    if (!locked) {
+      ADD_FAILURE() << "another process held /tmp/cohort-test-slurm.lock for 300 s: " << out_of("fuser -v /tmp/cohort-test-slurm.lock 2>&1 | tail -n 5");
+      return "the lock was not released";
+    }
     char host[256] = {0};
     gethostname(host, sizeof host - 1);
     std::string h = host;
@@ -117,7 +127,10 @@ class LocalSlurm {
     return false;
   }
   ~LocalSlurm() {
-    if (!started_) return;
+    if (!started_) {
+      if (lock_fd_ >= 0) ::close(lock_fd_);
+      return;
+    }
     sh("scontrol shutdown > /dev/null 2>&1");
     for (const char* pid : {"slurmd.pid", "slurmctld.pid"})
       if (fs::exists(dir_ / pid)) sh("kill " + slurp(dir_ / pid) + " > /dev/null 2>&1");
