@@ -25,6 +25,7 @@
 #include "model/kinematics.hpp"
 #include "model/osim_reader.hpp"
 #include "solvers/inverse_dynamics.hpp"
+#include "pipeline/auto_scale.hpp"
 #include "pipeline/c3d.hpp"
 #include "pipeline/emg_io.hpp"
 #include "solvers/emg.hpp"
@@ -32,6 +33,7 @@
 #include "solvers/marker_names.hpp"
 #include "solvers/residual_analysis.hpp"
 #include "pipeline/external_loads.hpp"
+#include "pipeline/automatic_settings.hpp"
 #include "pipeline/run_scale.hpp"
 #include "pipeline/run_cmc.hpp"
 #include "pipeline/run_so.hpp"
@@ -106,7 +108,9 @@ std::string inputs_sha256(const Manifest& m, const TrialSpec& t, const std::stri
   if (const SubjectSpec* sub = m.subject(t.subject); sub && !sub->emg_mvc.empty()) add("emg_mvc", sub->emg_mvc);
   if (const SubjectSpec* sub = m.subject(t.subject); sub && m.has_stage("scale") && sub->model.empty()) {
     add("static", sub->static_trial);
-    add("scale_setup", sub->scale_setup.empty() ? m.parameters.path("scale", "setup") : sub->scale_setup);
+    const std::string setup = sub->scale_setup.empty() ? m.parameters.path("scale", "setup") : sub->scale_setup;
+    if (!setup.empty()) add("scale_setup", setup);
+    else if (m.parameters.boolean("scale", "automatic")) s += "scale_setup=automatic\n";
     s += fmt::format("mass={} height={}\n", sub->mass_kg, sub->height_m);
   }
   if (t.time) s += fmt::format("time={} {}\n", t.time->first, t.time->second);
@@ -120,6 +124,7 @@ struct SubjectModel {
   std::shared_ptr<const Model> model;
   std::string path;        ///< the model file read (the generic one when the subject is scaled)
   std::string scale_setup; ///< the ScaleTool setup when the subject is scaled here
+  bool automatic_scale = false;  ///< scale_setup is made from the model and the static trial
   std::string error;
   StageRecord scale;       ///< the scale stage, shared by the subject's trials
   std::vector<QualityRecord> quality;
@@ -323,22 +328,14 @@ void record_quality(TrialOutcome& o, const std::string& metric, double value, do
 // parameters.cmc: kp = ω², kv = 2ω, critically damped), written beside its results so that
 // `cohort run-tool` can run it again
 std::string cmc_setup(const Manifest& m, const TrialSpec& t, const Model& model, const std::string& model_path,
-                      const fs::path& dir, double t0, double t1, double cutoff_hz, const std::string& loads) {
+                      const fs::path& dir, double t0, double t1, double cutoff_hz, const std::string& loads,
+                      const std::string& force_set, const Eigen::MatrixXd& q, std::vector<ChoiceRecord>& choices) {
   const ParameterSet& P = m.parameters;
   auto abs = [](const std::string& p) { return p.empty() ? p : fs::absolute(p).lexically_normal().string(); };
   std::string tasks = P.path("cmc", "task_set");
   if (tasks.empty()) {
-    const double w = P.number("cmc", "closed_loop_frequency_rad_s");
     std::ostringstream x;
-    x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n"
-      << "<CMC_TaskSet name=\"cohort\">\n<objects>\n";
-    for (const auto& c : model.coordinates) {
-      if (c.locked || c.prescribed) continue;
-      x << fmt::format("<CMC_Joint name=\"{0}\"><on>true</on><weight>1 1 1</weight><active>true false false</active>"
-                       "<kp>{1} 1 1</kp><kv>{2} 1 1</kv><ka>1 1 1</ka><coordinate>{0}</coordinate></CMC_Joint>\n",
-                       c.name, w * w, 2 * w);
-    }
-    x << "</objects>\n<groups/>\n</CMC_TaskSet>\n</OpenSimDocument>\n";
+    x << derived_cmc_task_set(model, q, P.number("cmc", "closed_loop_frequency_rad_s"), &choices);
     tasks = (dir / "cmc_tasks.xml").string();
     std::ofstream(tasks) << x.str();
   }
@@ -346,7 +343,7 @@ std::string cmc_setup(const Manifest& m, const TrialSpec& t, const Model& model,
   x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n<CMCTool name=\"cmc\">\n"
     << "  <model_file>" << abs(model_path) << "</model_file>\n"
     << "  <replace_force_set>false</replace_force_set>\n"
-    << "  <force_set_files>" << abs(P.path("so", "force_set")) << "</force_set_files>\n"
+    << "  <force_set_files>" << abs(force_set) << "</force_set_files>\n"
     << "  <results_directory>" << abs(dir.string()) << "</results_directory>\n"
     << "  <initial_time>" << fmt::format("{}", t0) << "</initial_time>\n"
     << "  <final_time>" << fmt::format("{}", t1) << "</final_time>\n"
@@ -369,7 +366,7 @@ std::string cmc_setup(const Manifest& m, const TrialSpec& t, const Model& model,
 // the AnalyzeTool setup of a trial's static optimization, written beside its results (it can
 // be run again with `cohort run-tool`)
 std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& model_path, const fs::path& dir,
-                     const std::optional<std::pair<double, double>>& range, double cutoff_hz) {
+                     const std::optional<std::pair<double, double>>& range, double cutoff_hz, const std::string& force_set) {
   const ParameterSet& P = m.parameters;
   // absolute paths: the setup resolves relative ones against its own folder
   auto abs = [](const std::string& p) { return p.empty() ? p : fs::absolute(p).lexically_normal().string(); };
@@ -381,7 +378,7 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
   x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n<AnalyzeTool name=\"so\">\n"
     << "  <model_file>" << abs(model_path) << "</model_file>\n"
     << "  <replace_force_set>false</replace_force_set>\n"
-    << "  <force_set_files>" << abs(P.path("so", "force_set")) << "</force_set_files>\n"
+    << "  <force_set_files>" << abs(force_set) << "</force_set_files>\n"
     << "  <results_directory>" << abs(dir.string()) << "</results_directory>\n";
   if (range) x << "  <initial_time>" << fmt::format("{}", range->first) << "</initial_time>\n  <final_time>"
                << fmt::format("{}", range->second) << "</final_time>\n";
@@ -420,11 +417,40 @@ std::optional<std::pair<double, double>> event_time_range(const TrialSpec& t, co
   return ranges.front();
 }
 
+// The longest run of frames in which at least `fraction` of the model's markers that the data
+// has (in some frame) are present (all three coordinates finite), clipped to `within`; none when no frame has.
+std::optional<std::pair<double, double>> covered_time_range(const Model& model, const MarkerTable& trc, double fraction,
+                                                            const std::optional<std::pair<double, double>>& within) {
+  std::vector<int> cols;
+  for (int k = 0; k < trc.num_markers(); ++k)  // markers the trial never has (or dropped) do not count
+    if (model.marker_index(trc.names[k]) >= 0 && trc.xyz.middleCols(3 * k, 3).array().isFinite().any()) cols.push_back(k);
+  if (cols.empty()) return std::nullopt;
+  Eigen::Index best0 = -1, best1 = -2, start = -1;
+  for (Eigen::Index r = 0; r <= trc.num_frames(); ++r) {
+    bool ok = false;
+    if (r < trc.num_frames() && (!within || (trc.time[r] >= within->first - 1e-9 && trc.time[r] <= within->second + 1e-9))) {
+      int present = 0;
+      for (int k : cols) present += trc.xyz.block<1, 3>(r, 3 * k).allFinite();
+      ok = present >= fraction * static_cast<double>(cols.size()) - 1e-9;
+    }
+    if (ok && start < 0) start = r;
+    if (!ok && start >= 0) {
+      if (r - 1 - start > best1 - best0) {
+        best0 = start;
+        best1 = r - 1;
+      }
+      start = -1;
+    }
+  }
+  if (best0 < 0) return std::nullopt;
+  return std::make_pair(trc.time[best0], trc.time[best1]);
+}
+
 TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& model, const std::string& model_path,
                        const SubjectModel& sm, Progress& progress) {
   TrialSpec resolved = spec;
   const TrialSpec& t = resolved;
-  const auto& reserves = sm.reserves;
+  std::vector<std::pair<std::string, std::string>> reserves = sm.reserves;
   const Manifest& m = *sh.manifest;
   const ParameterSet& P = m.parameters;
   TrialOutcome o;
@@ -453,6 +479,7 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
     }
     IkStageOutput ik;
     Table id_forces;  // the ID generalized forces, for the reserve share of SO
+    Eigen::MatrixXd id_q;  // the coordinates ID ran on (model units), for the reserves' poses
     // the coordinates' low-pass cutoff before ID and SO: fixed, or chosen per trial
     double id_cutoff = P.number("id", "lowpass_cutoff_hz"), so_cutoff = P.number("so", "lowpass_cutoff_hz");
     if (m.has_stage("ik")) {
@@ -461,15 +488,52 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       const auto t0 = Clock::now();
       MarkerTable trc = markers_c3d ? c3d_markers(*markers_c3d, c3d_options(P))
                                     : read_markers_file(t.markers, c3d_options(P));  // .trc or .c3d
-      if (P.boolean("ik", "match_marker_names")) {
-        // data names in other spellings of the model's (subject prefixes, case, separators)
+      {
+        // the user's table of data names first, then data names in other spellings of the
+        // model's (subject prefixes, case, separators)
         std::string note;
-        const auto renames = match_marker_names(model, trc.names);
-        for (const auto& [from, to] : renames) {
-          std::replace(trc.names.begin(), trc.names.end(), from, to);
-          note += (note.empty() ? "" : "; ") + from + " -> " + to;
+        int renamed = 0;
+        for (const auto& [from, to] : P.mapping("ik", "marker_names")) {
+          const auto it = std::find(trc.names.begin(), trc.names.end(), from);
+          if (it == trc.names.end()) continue;
+          if (to.size() != 1)
+            throw InputError(m.path, 0, "parameters.ik.marker_names." + from + ": expected one model marker name, not " +
+                                            std::to_string(to.size()));
+          if (model.marker_index(to.front()) < 0)
+            throw InputError(m.path, 0, "parameters.ik.marker_names: '" + from + "' -> '" + to.front() +
+                                            "', but the model " + model.file + " has no marker '" + to.front() + "'");
+          *it = to.front();
+          ++renamed;
+          note += (note.empty() ? "" : "; ") + from + " -> " + to.front() + " (marker_names)";
         }
-        if (!renames.empty()) o.choices.push_back({"ik.renamed_markers", static_cast<double>(renames.size()), note});
+        if (P.boolean("ik", "match_marker_names"))
+          for (const auto& [from, to] : match_marker_names(model, trc.names)) {
+            std::replace(trc.names.begin(), trc.names.end(), from, to);
+            ++renamed;
+            note += (note.empty() ? "" : "; ") + from + " -> " + to;
+          }
+        if (renamed) o.choices.push_back({"ik.renamed_markers", static_cast<double>(renamed), note});
+      }
+      if (!resolved.time && P.boolean("ik", "auto_time_range")) {
+        // no time range given: the longest stretch with enough of the model's markers (as recorded,
+        // before cleaning: a swap left out is no missing marker), within the
+        // span of the force data when the trial has external loads
+        std::optional<std::pair<double, double>> loads_span;
+        if (!t.external_loads.empty() && !is_c3d_path(t.external_loads)) {
+          const Table f = read_external_loads_data(read_external_loads(t.external_loads));
+          if (f.rows() > 0) loads_span = std::make_pair(f.time[0], f.time[f.rows() - 1]);
+        }
+        const double need = P.number("ik", "min_marker_fraction");
+        const auto span = covered_time_range(model, trc, need, loads_span);
+        if (!span) throw InputError(t.markers, 0, fmt::format("no frame has {:.0f}% of the model's markers{}", 100 * need,
+                                                              loads_span ? " within the force data's time span" : ""));
+        if (span->first > trc.time[0] + 1e-9 || span->second < trc.time[trc.num_frames() - 1] - 1e-9) {
+          resolved.time = span;
+          const std::string why = fmt::format("the longest stretch with {:.0f}% of the model's markers{}", 100 * need,
+                                              loads_span ? " within the force data" : "");
+          o.choices.push_back({"time.start_s", span->first, why});
+          o.choices.push_back({"time.end_s", span->second, why});
+        }
       }
       if (P.boolean("ik", "clean_markers")) {
         MarkerCleaningOptions co;
@@ -548,6 +612,7 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       const IdStageOutput id = run_id_stage(in, warn);
       write(id.generalized_forces, "id", "id.sto");
       id_forces = id.generalized_forces;
+      id_q = id.q;
       o.stages.push_back({"id", "done", 0, since(t0), id.result.message});
       if (loads) {
         const Residuals r = root_residuals(model, id);
@@ -558,6 +623,26 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
         if (std::isfinite(r.moment) && r.com_height > 0)
           record_quality(o, "id_residual_moment_fraction", r.moment / (weight * r.com_height),
                          P.number("quality", "residual_moment_fraction"));
+      }
+    }
+    // the reserves of SO and CMC: the parameter set's force set file, or sized for this trial
+    std::string force_set = P.path("so", "force_set");
+    std::vector<ReserveChoice> auto_reserves;
+    if (force_set.empty() && P.boolean("so", "automatic_reserves") && (m.has_stage("so") || m.has_stage("cmc"))) {
+      stage = m.has_stage("so") ? "so" : "cmc";
+      ReserveSizingOptions ro;
+      ro.share = P.number("so", "reserve_share_target");
+      auto_reserves = automatic_reserves(model, id_q, id_forces, ro);
+      const std::vector<ReserveChoice>& rs = auto_reserves;
+      std::error_code ec;
+      fs::create_directories(dir, ec);
+      force_set = (dir / "reserves.xml").string();
+      std::ofstream(force_set) << reserve_force_set_xml(model, rs);
+      if (!fs::exists(force_set)) throw InputError(force_set, 0, "cannot write the automatic reserves");
+      reserves.clear();
+      for (const auto& r : rs) {
+        o.choices.push_back({"so.reserve." + model.coordinates[r.coordinate].name, r.optimal_force, r.why});
+        if (r.muscle_actuated) reserves.emplace_back(r.name, generalized_force_label(model, r.coordinate));
       }
     }
     if (m.has_stage("so")) {
@@ -573,10 +658,51 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
         std::error_code ec;
         fs::create_directories(dir, ec);
         if (!fs::exists(dir / "ik.mot")) write_sto(ik.motion, (dir / "ik.mot").string());
-        const std::string setup = so_setup(m, t, model_path, dir, t.time, so_cutoff);
-        RunToolOptions ro;
+        const std::string setup = so_setup(m, t, model_path, dir, t.time, so_cutoff, force_set);
+        // each reserve's share: RMS of its generalized force over the RMS of its coordinate's
+        // inverse-dynamics moment
+        auto share = [&](const Table& force, const std::string& reserve, const std::string& id_label) {
+          const int fc = force.column(reserve);
+          const int ic = id_forces.column(id_label);
+          if (fc < 0 || ic < 0) return std::numeric_limits<double>::quiet_NaN();
+          const double rms_res = std::sqrt(force.data.col(fc).squaredNorm() / std::max<Eigen::Index>(force.rows(), 1));
+          const double rms_id = std::sqrt(id_forces.data.col(ic).squaredNorm() / std::max<Eigen::Index>(id_forces.rows(), 1));
+          return rms_id > 1e-9 ? rms_res / rms_id : std::numeric_limits<double>::quiet_NaN();
+        };
         StaticOptimizationRunSummary summary;
-        const RunToolReport rep = run_static_optimization_tool(SetupFile(setup), ro, nullptr, &summary);
+        auto run_so = [&]() {
+          RunToolOptions ro;
+          const RunToolReport rep = run_static_optimization_tool(SetupFile(setup), ro, nullptr, &summary);
+          return rep;
+        };
+        RunToolReport rep = run_so();
+        if (!auto_reserves.empty() && id_forces.rows() > 0) {
+          // the automatic reserves, corrected once from what they carried: muscles spanning
+          // several coordinates, and force-length-velocity, make the muscles' effective capacity
+          // S_eff = F^2 (1 - share) / share smaller than the estimate; F is set again for the
+          // target share on S_eff (never larger, at least a hundredth) and SO runs again
+          const Table force = read_sto((dir / "so_StaticOptimization_force.sto").string());
+          const double target = P.number("so", "reserve_share_target");
+          bool again = false;
+          for (auto& r : auto_reserves) {
+            if (!r.muscle_actuated) continue;
+            const double sh = share(force, r.name, generalized_force_label(model, r.coordinate));
+            if (!(sh > 1.5 * target && sh < 1)) continue;
+            const double f = r.optimal_force * std::clamp(std::sqrt(target * (1 - sh) / ((1 - target) * sh)), 0.01, 1.0);
+            r.why += fmt::format("; corrected from {:.3g} after a first pass in which it carried {:.1f}%", r.optimal_force, 100 * sh);
+            r.optimal_force = f;
+            again = true;
+            for (auto& c : o.choices)
+              if (c.name == "so.reserve." + model.coordinates[r.coordinate].name) {
+                c.value = r.optimal_force;
+                c.note = r.why;
+              }
+          }
+          if (again) {
+            std::ofstream(force_set) << reserve_force_set_xml(model, auto_reserves);
+            rep = run_so();
+          }
+        }
         for (const auto& w : rep.warnings) warn(w);
         for (const auto& [from, to] : {std::pair<const char*, const char*>{"so_StaticOptimization_activation.sto", "so_activation.sto"},
                                        {"so_StaticOptimization_force.sto", "so_force.sto"}}) {
@@ -598,12 +724,8 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
           const Table& force = o.series.back().table;
           double worst = std::numeric_limits<double>::quiet_NaN();
           for (const auto& [reserve, id_label] : reserves) {
-            const int fc = force.column(reserve);
-            const int ic = id_forces.column(id_label);
-            if (fc < 0 || ic < 0) continue;
-            const double rms_res = std::sqrt(force.data.col(fc).squaredNorm() / std::max<Eigen::Index>(force.rows(), 1));
-            const double rms_id = std::sqrt(id_forces.data.col(ic).squaredNorm() / std::max<Eigen::Index>(id_forces.rows(), 1));
-            if (rms_id > 1e-9) worst = std::isnan(worst) ? rms_res / rms_id : std::max(worst, rms_res / rms_id);
+            const double sh = share(force, reserve, id_label);
+            if (std::isfinite(sh)) worst = std::isnan(worst) ? sh : std::max(worst, sh);
           }
           record_quality(o, "so_reserve_share", worst, P.number("quality", "reserve_share"));
         }
@@ -625,7 +747,7 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       }
       std::string loads = t.external_loads;
       if (is_c3d_path(loads)) loads = (dir / "c3d_grf.xml").string();
-      const std::string setup = cmc_setup(m, t, model, model_path, dir, c0, c1, id_cutoff, loads);
+      const std::string setup = cmc_setup(m, t, model, model_path, dir, c0, c1, id_cutoff, loads, force_set, ik.result.q, o.choices);
       CmcOptions co;
       co.stop_on_infeasible = P.boolean("cmc", "stop_on_infeasible");
       co.time_budget_s = P.number("cmc", "time_budget_s");
@@ -799,8 +921,13 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
     const std::string model_path = s.model.empty() ? m.model : s.model;
     subject_ids[s.id] = store.subject(s.id, s.mass_kg, s.height_m, model_path);
     models[s.id].path = model_path;
-    if (m.has_stage("scale") && s.model.empty() && !s.static_trial.empty() && !std::isnan(s.mass_kg))
+    if (m.has_stage("scale") && s.model.empty() && !s.static_trial.empty() && !std::isnan(s.mass_kg)) {
       models[s.id].scale_setup = s.scale_setup.empty() ? m.parameters.path("scale", "setup") : s.scale_setup;
+      if (models[s.id].scale_setup.empty() && m.parameters.boolean("scale", "automatic")) {
+        models[s.id].automatic_scale = true;
+        models[s.id].scale_setup = (fs::path(m.output) / s.id / "automatic_scale_setup.xml").string();
+      }
+    }
   }
   struct Job {
     const TrialSpec* spec;
@@ -869,6 +996,20 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
       if (!sm.scale_setup.empty()) {
         const auto t0 = Clock::now();
         const fs::path dir = fs::path(m.output) / spec.id;
+        std::string how;
+        if (sm.automatic_scale) {
+          // no setup given: measurements and marker placement from the model and the static trial
+          const Model generic = read_osim(m.model);
+          const MarkerTable st = read_markers_file(spec.static_trial, c3d_options(m.parameters));
+          AutomaticScaleOptions ao;
+          ao.min_pair_m = m.parameters.number("scale", "min_pair_m");
+          const AutomaticScaleSetup as = automatic_scale_setup(generic, st, fs::absolute(spec.static_trial).string(), ao);
+          std::error_code ec;
+          fs::create_directories(dir, ec);
+          std::ofstream(sm.scale_setup) << as.xml;
+          if (!fs::exists(sm.scale_setup)) throw InputError(sm.scale_setup, 0, "cannot write the automatic scale setup");
+          for (const auto& n : as.notes) how += (how.empty() ? "; automatic: " : "; ") + n;
+        }
         const std::string eff = effective_scale_setup(m, spec, sm.scale_setup, dir);
         RunToolOptions ro;
         ro.out_dir = dir.string();
@@ -876,7 +1017,7 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
         sm.model = std::make_shared<const Model>(so.placed_applied ? std::move(so.placed) : std::move(so.scaled));
         sm.path = (dir / (so.placed_applied ? "scaled_model.osim" : "scaled_only.osim")).string();
         sm.scale = {"scale", "done", 0, since(t0),
-                    fmt::format("scaled once for subject {} ({} measurements)", spec.id, so.measured.size())};
+                    fmt::format("scaled once for subject {} ({} measurements){}", spec.id, so.measured.size(), how)};
         if (so.placed_applied) {
           sm.quality.push_back({"scale_static_marker_error_max_m", so.pose.max_error,
                                 m.parameters.number("quality", "marker_error_max_m"),

@@ -429,15 +429,17 @@ class ManifestLoader {
   }
 
   // stage 'scale' asked explicitly: every subject without a scaled model needs a static
-  // trial, a mass and a ScaleTool setup (its own or parameters.scale.setup)
+  // trial, a mass and a ScaleTool setup (its own, parameters.scale.setup, or the automatic one)
   void check_scaling(const Manifest& m) {
     const bool shared = !m.parameters.string("scale", "setup").empty();
     for (const auto& s : m.subjects) {
       if (!s.model.empty()) continue;
       if (s.static_trial.empty()) problem(s.line, "subject " + s.id, "has no static trial (needed by stage 'scale') and no scaled model");
       if (std::isnan(s.mass_kg)) problem(s.line, "subject " + s.id, "has no mass_kg (needed by stage 'scale')");
-      if (s.scale_setup.empty() && !shared)
-        problem(s.line, "subject " + s.id, "has no scale_setup, and parameters.scale.setup is empty (stage 'scale' needs one)");
+      if (s.scale_setup.empty() && !shared && !m.parameters.boolean("scale", "automatic"))
+        problem(s.line, "subject " + s.id,
+                "has no scale_setup, parameters.scale.setup is empty and parameters.scale.automatic is false (stage "
+                "'scale' needs one of them)");
     }
   }
 

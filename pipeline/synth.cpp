@@ -65,17 +65,6 @@ void min_jerk(double t, double T, double& s, double& sd, double& sdd) {
   sdd = 60 * x * (1 - x) * (1 - 2 * x) / (T * T);
 }
 
-std::string xml_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '<') o += "&lt;";
-    else if (c == '>') o += "&gt;";
-    else if (c == '&') o += "&amp;";
-    else o += c;
-  }
-  return o;
-}
-
 struct Subject {
   std::string id;
   double height = 0, mass = 0, scale = 1;
@@ -221,67 +210,6 @@ Table muscle_table(const char* name, const std::vector<std::string>& labels, con
 
 void write_text(const fs::path& p, const std::string& text) { table_io::write_file(p.string(), text); }
 
-std::string scale_setup_xml(const Model& model) {
-  struct Pair {
-    const char* a;
-    const char* b;
-  };
-  struct Measure {
-    const char* name;
-    std::vector<Pair> pairs;
-    std::vector<const char*> bodies;
-  };
-  const std::vector<Measure> measures = {
-      {"thorax", {{"IJ", "PX"}, {"IJ", "C7"}, {"IJ", "R_ACR"}}, {"thorax"}},
-      {"humerus", {{"R_ACR", "R_EL"}, {"R_ACR", "R_EM"}}, {"humerus"}},
-      {"forearm", {{"R_EL", "R_RS"}, {"R_EM", "R_US"}}, {"forearm"}},
-      {"hand", {{"R_RS", "R_MCP2"}, {"R_US", "R_MCP5"}}, {"hand"}},
-  };
-  std::string x = "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n"
-                  "\t<ScaleTool name=\"example\">\n\t\t<mass>73</mass>\n\t\t<height>1741</height>\n"
-                  "\t\t<GenericModelMaker>\n\t\t\t<model_file>Unassigned</model_file>\n"
-                  "\t\t\t<marker_set_file>Unassigned</marker_set_file>\n\t\t</GenericModelMaker>\n"
-                  "\t\t<ModelScaler>\n\t\t\t<apply>true</apply>\n\t\t\t<scaling_order> measurements</scaling_order>\n"
-                  "\t\t\t<MeasurementSet>\n\t\t\t\t<objects>\n";
-  for (const Measure& m : measures) {
-    x += fmt::format("\t\t\t\t\t<Measurement name=\"{}\">\n\t\t\t\t\t\t<apply>true</apply>\n"
-                     "\t\t\t\t\t\t<MarkerPairSet>\n\t\t\t\t\t\t\t<objects>\n",
-                     m.name);
-    for (const Pair& p : m.pairs)
-      x += fmt::format("\t\t\t\t\t\t\t\t<MarkerPair>\n\t\t\t\t\t\t\t\t\t<markers> {} {}</markers>\n"
-                       "\t\t\t\t\t\t\t\t</MarkerPair>\n",
-                       p.a, p.b);
-    x += "\t\t\t\t\t\t\t</objects>\n\t\t\t\t\t\t</MarkerPairSet>\n\t\t\t\t\t\t<BodyScaleSet>\n\t\t\t\t\t\t\t<objects>\n";
-    for (const char* b : m.bodies)
-      x += fmt::format("\t\t\t\t\t\t\t\t<BodyScale name=\"{}\">\n\t\t\t\t\t\t\t\t\t<axes> X Y Z</axes>\n"
-                       "\t\t\t\t\t\t\t\t</BodyScale>\n",
-                       b);
-    x += "\t\t\t\t\t\t\t</objects>\n\t\t\t\t\t\t</BodyScaleSet>\n\t\t\t\t\t</Measurement>\n";
-  }
-  x += "\t\t\t\t</objects>\n\t\t\t</MeasurementSet>\n\t\t\t<marker_file>Unassigned</marker_file>\n"
-       "\t\t\t<time_range> 0 1</time_range>\n\t\t\t<preserve_mass_distribution>true</preserve_mass_distribution>\n"
-       "\t\t</ModelScaler>\n\t\t<MarkerPlacer>\n\t\t\t<apply>true</apply>\n\t\t\t<IKTaskSet>\n\t\t\t\t<objects>\n";
-  for (const Marker& mk : model.markers)
-    x += fmt::format("\t\t\t\t\t<IKMarkerTask name=\"{}\">\n\t\t\t\t\t\t<apply>true</apply>\n"
-                     "\t\t\t\t\t\t<weight>1</weight>\n\t\t\t\t\t</IKMarkerTask>\n",
-                     xml_escape(mk.name));
-  x += "\t\t\t\t</objects>\n\t\t\t</IKTaskSet>\n\t\t\t<marker_file>Unassigned</marker_file>\n"
-       "\t\t\t<time_range> 0 1</time_range>\n\t\t</MarkerPlacer>\n\t</ScaleTool>\n</OpenSimDocument>\n";
-  return x;
-}
-
-std::string reserves_xml(const Model& model) {
-  std::string x = "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n"
-                  "\t<ForceSet name=\"reserves\">\n\t\t<objects>\n";
-  for (const auto& c : model.coordinates)
-    x += fmt::format("\t\t\t<CoordinateActuator name=\"reserve_{0}\">\n\t\t\t\t<coordinate>{0}</coordinate>\n"
-                     "\t\t\t\t<optimal_force>1</optimal_force>\n\t\t\t\t<min_control>-Inf</min_control>\n"
-                     "\t\t\t\t<max_control>Inf</max_control>\n\t\t\t</CoordinateActuator>\n",
-                     c.name);
-  x += "\t\t</objects>\n\t\t<groups />\n\t</ForceSet>\n</OpenSimDocument>\n";
-  return x;
-}
-
 std::string external_loads_xml(const std::string& datafile) {
   return fmt::format(
       "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n"
@@ -414,8 +342,6 @@ SynthSummary synthesize_example(const SynthOptions& o, std::ostream* progress) {
   if (ec) throw InputError(root.string(), 0, "cannot create the example folder: " + ec.message());
   fs::copy_file(o.model, root / "model" / fs::path(o.model).filename(), fs::copy_options::overwrite_existing, ec);
   if (ec) throw InputError(o.model, 0, "cannot copy the model into the example: " + ec.message());
-  write_text(root / "scale_setup.xml", scale_setup_xml(generic));
-  write_text(root / "reserves.xml", reserves_xml(generic));
 
   std::mt19937_64 rng(o.seed);
   std::normal_distribution<double> g(0, 1);
@@ -426,10 +352,11 @@ SynthSummary synthesize_example(const SynthOptions& o, std::ostream* progress) {
       "# (seed {}). Every path is relative to this folder. The truth is in truth/.\n"
       "[experiment]\nname = \"midair-pointing-example\"\nmodel = \"model/{}\"\noutput = \"out\"\n"
       "stages = [\"scale\", \"ik\", \"id\", \"so\", \"cmc\", \"emg\"]\n\n"
-      "[parameters.scale]\nsetup = \"scale_setup.xml\"\n"
+      "# no setup files: each subject is scaled from its static trial, and reserves are sized per\n"
+      "# trial (parameters.scale.automatic, parameters.so.automatic_reserves)\n"
+      "[parameters.scale]\n"
       "# the model carries the upper trunk and the right arm: their share of body mass (de Leva 1996)\n"
-      "model_mass_fraction = {:.6f}\n\n"
-      "[parameters.so]\nforce_set = \"reserves.xml\"\n",
+      "model_mass_fraction = {:.6f}\n",
       o.seed, fs::path(o.model).filename().string(), model_mass_fraction);
   manifest += "\n[parameters.emg]\n# EMG channel = the muscles it records (their mean activation is compared)\n";
   for (const auto& c : synth_channels()) {

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
 #include <string>
 
 #include "model/error.hpp"
@@ -424,13 +425,65 @@ TEST(Example, MarkerNamesInAnotherSpellingAreMatchedToTheModel) {
   for (auto& n : trc.names) {
     std::string l;
     for (char c : n) l += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    n = "P1:" + l;
+    // two in the lab's own names, which no spelling rule relates to the model's: the
+    // parameter set's table maps them
+    n = n == "R_ACR" ? "RSHO" : n == "IJ" ? "STRN" : "P1:" + l;
   }
   write_trc(trc, (d / "data/S01/T1_handheld.trc").string());
+  std::ofstream(d / "manifest.toml", std::ios::app) << "\n[parameters.ik]\nmarker_names = { RSHO = [\"R_ACR\"], STRN = [\"IJ\"] }\n";
   ASSERT_EQ(test::shell(run("run " + (d / "manifest.toml").string(), d.parent_path() / "run.txt")), 0)
       << test::slurp(d.parent_path() / "run.txt");
   EXPECT_EQ(test::slurp(d / "out/S01/T1_handheld/ik.mot"), test::slurp(src / "out/S01/T1_handheld/ik.mot"));
   const auto renamed = query(d / "out/results.db", "SELECT value FROM choice WHERE name = 'ik.renamed_markers'");
   ASSERT_EQ(renamed.size(), 1u);
   EXPECT_EQ(renamed[0][0], "18.0");
+  const auto note = query(d / "out/results.db", "SELECT note FROM choice WHERE name = 'ik.renamed_markers'");
+  EXPECT_NE(note[0][0].find("RSHO -> R_ACR (marker_names)"), std::string::npos) << note[0][0];
+}
+
+TEST(Example, RunsWithNoSetupFilesAndScalesNearTheTruth) {
+  // the example is a model, data and a manifest: no ScaleTool, task set or reserve file
+  const fs::path& d = example();
+  for (const auto& e : fs::recursive_directory_iterator(d)) {
+    if (!e.is_regular_file() || e.path().string().find("/out/") != std::string::npos || e.path().extension() == ".osim")
+      continue;  // results, and models (whose <ForceSet> holds their muscles)
+    const std::string text = test::slurp(e.path());
+    for (const char* tag : {"<ScaleTool", "<ForceSet", "<CMC_TaskSet", "<IKTaskSet", "<AnalyzeTool", "<CMCTool"})
+      EXPECT_EQ(text.find(tag), std::string::npos) << e.path() << " is a setup file (" << tag << ")";
+  }
+  // each subject scaled from its static trial alone: every segment within 1% of the truth
+  std::map<std::string, double> truth;
+  {
+    std::ifstream in(d / "truth/truth.toml");
+    std::string line, subject;
+    while (std::getline(in, line)) {
+      if (line.rfind("[subject.", 0) == 0) subject = line.substr(9, line.find(']') - 9);
+      if (line.rfind("scale = ", 0) == 0 && !subject.empty()) truth[subject] = std::stod(line.substr(8));
+    }
+  }
+  ASSERT_EQ(truth.size(), 2u);
+  for (const auto& [subject, scale] : truth) {
+    const std::string xml = test::slurp(d / "out" / subject / "scale_set.xml");
+    int segments = 0;
+    for (const char* body : {"thorax", "humerus", "forearm", "hand"}) {
+      const std::size_t seg = xml.find(std::string("<segment>") + body + "</segment>");
+      ASSERT_NE(seg, std::string::npos) << subject << " " << body;
+      const std::size_t open = xml.rfind("<scales>", seg);
+      std::istringstream f(xml.substr(open + 8, xml.find("</scales>", open) - open - 8));
+      double x = 0, y = 0, z = 0;
+      f >> x >> y >> z;
+      EXPECT_NEAR(x, scale, 0.01 * scale) << subject << " " << body;
+      EXPECT_EQ(x, y);
+      EXPECT_EQ(x, z);
+      ++segments;
+    }
+    EXPECT_EQ(segments, 4);
+  }
+  const fs::path db = d / "out/results.db";
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM stage_result WHERE stage = 'scale' AND message LIKE '%automatic: thorax:%'")[0][0], "8");
+  // per trial: the automatic reserves (one per coordinate of the arm) and CMC's derived gains
+  // are recorded, and the reserves carry little
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM choice WHERE name LIKE 'so.reserve.%'")[0][0], "32");
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM choice WHERE name = 'cmc.kp' AND value = 100")[0][0], "8");
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM quality WHERE metric = 'so_reserve_share' AND value < 0.02")[0][0], "8");
 }

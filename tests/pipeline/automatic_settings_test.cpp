@@ -1,0 +1,306 @@
+// Automatic settings (issue 11): reserves sized from the muscles' moment arms and the trial's
+// inverse dynamics, CMC's derived task set, and the OpenSim reference cases run with them
+// instead of their hand-made files.
+#include <gtest/gtest.h>
+
+#include <pugixml.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "model/geometry_path.hpp"
+#include "model/kinematics.hpp"
+#include "model/osim_reader.hpp"
+#include "model/workspace.hpp"
+#include "pipeline/automatic_settings.hpp"
+#include "pipeline/run_cmc.hpp"
+#include "pipeline/setup.hpp"
+#include "pipeline/sto.hpp"
+#include "solvers/inverse_dynamics.hpp"
+#include "solvers/static_optimization.hpp"
+#include "tests/test_support.hpp"
+
+namespace cohort {
+namespace {
+
+namespace fs = std::filesystem;
+
+// the share of a one-coordinate moment b that the reserve carries at the optimum of
+// Σ a² + c² (the dense QP of static optimization), muscles in [0, 1], the reserve unbounded
+double optimal_share(const Eigen::VectorXd& k, double reserve, double b) {
+  StaticOptimizationProblem p;
+  p.A.resize(1, k.size() + 1);
+  p.A.row(0).head(k.size()) = k.transpose();
+  p.A(0, k.size()) = reserve;
+  p.b = Eigen::VectorXd::Constant(1, b);
+  p.lower = Eigen::VectorXd::Zero(k.size() + 1);
+  p.upper = Eigen::VectorXd::Ones(k.size() + 1);
+  p.lower[k.size()] = -1e300;
+  p.upper[k.size()] = 1e300;
+  const auto r = solve_static_optimization_qp(p);
+  EXPECT_TRUE(r.ok()) << r.message;
+  return reserve * r.x[k.size()] / b;
+}
+
+TEST(AutomaticReserves, CarryTheTargetShareAtTheOptimum) {
+  REQUIRE_REFERENCE();
+  Model model = read_osim((test::reference_dir() / "arm26_core_tests/so/arm26.osim").string());
+  const int shoulder = model.coordinate_index("r_shoulder_elev"), elbow = model.coordinate_index("r_elbow_flex");
+  model.coordinates[shoulder].locked = true;  // one free coordinate: the elbow
+  ReserveSizingOptions o;
+  o.share = 0.02;
+  const auto rs = automatic_reserves(model, Eigen::MatrixXd(), Table(), o);
+  ASSERT_EQ(rs.size(), 1u);
+  EXPECT_EQ(rs[0].name, "r_elbow_flex_reserve");
+  EXPECT_TRUE(rs[0].muscle_actuated);
+  // the muscles' moment arms about the elbow as static optimization takes them (OpenSim's,
+  // with its wrapping), and by central differences of their path lengths
+  const Eigen::VectorXd q0 = model.default_q();
+  Workspace ws(model);
+  std::vector<double> k;
+  double s_pos = 0, s_neg = 0, fd_pos = 0, fd_neg = 0;
+  const double h = 1e-6;
+  Eigen::VectorXd r(model.nq());
+  for (const Force& f : model.forces) {
+    if (f.category != Force::Category::Muscle) continue;
+    const double f0 = f.max_isometric_force * std::cos(f.pennation_angle_at_optimal);
+    forward_kinematics(model, ws, q0, Eigen::VectorXd::Zero(model.nq()));
+    geometry_path_moment_arms(model, ws, q0, f.path, r);
+    k.push_back(f0 * r[elbow]);
+    (r[elbow] > 0 ? s_pos : s_neg) += k.back() * k.back();
+    Eigen::VectorXd qp = q0, qm = q0;
+    qp[elbow] += h;
+    qm[elbow] -= h;
+    forward_kinematics(model, ws, qp);
+    const double lp = geometry_path_length(model, ws, qp, f.path);
+    forward_kinematics(model, ws, qm);
+    const double lm = geometry_path_length(model, ws, qm, f.path);
+    const double fd = -(lp - lm) / (2 * h);
+    (fd > 0 ? fd_pos : fd_neg) += f0 * fd * f0 * fd;
+  }
+  const double expected = std::sqrt(o.share / (1 - o.share) * std::min(s_pos, s_neg));
+  EXPECT_NEAR(rs[0].optimal_force, expected, 1e-9 * expected);
+  // -dL/dq differs from OpenSim's wrapped moment arms by up to a millimetre on arm26 (see
+  // geometry_path_test): the sizing by finite differences agrees within 2%
+  EXPECT_NEAR(rs[0].optimal_force, std::sqrt(o.share / (1 - o.share) * std::min(fd_pos, fd_neg)), 0.02 * expected);
+  // at the optimum the reserve carries exactly the target share of a moment in the weaker
+  // direction, and less in the stronger one (far from the muscles' bounds)
+  const Eigen::VectorXd kv = Eigen::Map<const Eigen::VectorXd>(k.data(), static_cast<Eigen::Index>(k.size()));
+  const double weak = s_pos < s_neg ? 1 : -1;
+  EXPECT_NEAR(optimal_share(kv, rs[0].optimal_force, 5 * weak), o.share, 1e-6);
+  const double strong = optimal_share(kv, rs[0].optimal_force, -5 * weak);
+  EXPECT_LT(strong, o.share);
+  EXPECT_NEAR(strong, rs[0].optimal_force * rs[0].optimal_force /
+                          (rs[0].optimal_force * rs[0].optimal_force + std::max(s_pos, s_neg)), 1e-6);
+}
+
+TEST(AutomaticReserves, CoordinatesNoMuscleMovesTakeThePeakMoment) {
+  REQUIRE_REFERENCE();
+  const auto R = test::reference_dir() / "gait10dof18musc_walk";
+  const Model model = read_osim((R / "subject01.osim").string());
+  // inverse-dynamics moments with known peaks
+  Table id;
+  id.time = Eigen::Vector3d(0, 0.01, 0.02);
+  id.data = Eigen::MatrixXd::Zero(3, model.nq());
+  for (int k = 0; k < model.nq(); ++k) {
+    id.labels.push_back(generalized_force_label(model, k));
+    id.data.col(k) = Eigen::Vector3d(10 + k, -(250 + k), 3);
+  }
+  const auto rs = automatic_reserves(model, Eigen::MatrixXd(), id);
+  EXPECT_EQ(static_cast<int>(rs.size()), model.nq());  // every coordinate is free
+  for (const auto& r : rs) {
+    const std::string& c = model.coordinates[r.coordinate].name;
+    const bool root = c.rfind("pelvis_", 0) == 0;
+    // the pelvis (residuals) and the lumbar joint have no muscle; the legs' joints have both ways
+    if (root || c == "lumbar_extension") {
+      EXPECT_FALSE(r.muscle_actuated) << c;
+      EXPECT_DOUBLE_EQ(r.optimal_force, 250 + r.coordinate) << c;
+    } else {
+      EXPECT_TRUE(r.muscle_actuated) << c << ": " << r.why;
+      EXPECT_GT(r.optimal_force, 0.5) << c;
+      EXPECT_LT(r.optimal_force, 100) << c;
+    }
+  }
+  // written as a ForceSet and read back onto the model: the same actuators; coordinates that a
+  // CoordinateActuator already drives get none
+  const fs::path f = test::temp_dir("auto_reserves") / "reserves.xml";
+  std::ofstream(f) << reserve_force_set_xml(model, rs);
+  const Model with = with_force_set(model, f.string(), false);
+  int found = 0;
+  for (const auto& r : rs) {
+    const int i = with.force_index(r.name);
+    ASSERT_GE(i, 0) << r.name;
+    EXPECT_EQ(with.forces[i].coordinate, r.coordinate);
+    EXPECT_NEAR(with.forces[i].optimal_force, r.optimal_force, 1e-9 * r.optimal_force);
+    found += 1;
+  }
+  EXPECT_EQ(found, model.nq());
+  EXPECT_TRUE(automatic_reserves(with, Eigen::MatrixXd(), id).empty());
+}
+
+TEST(AutomaticReserves, BadShareIsAClearError) {
+  REQUIRE_REFERENCE();
+  const Model model = read_osim((test::reference_dir() / "arm26_core_tests/so/arm26.osim").string());
+  ReserveSizingOptions o;
+  o.share = 1.5;
+  try {
+    automatic_reserves(model, Eigen::MatrixXd(), Table(), o);
+    FAIL() << "a share of 1.5 was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("(0, 1)"), std::string::npos) << e.what();
+  }
+}
+
+TEST(DerivedCmcTasks, GainsFromTheBandwidthAndWeightsFromTheRange) {
+  REQUIRE_REFERENCE();
+  const Model model = read_osim((test::reference_dir() / "arm26_core_tests/so/arm26.osim").string());
+  // the shoulder moves 0.2 rad, the elbow 0.8 rad: weights 1/range², mean 1 → 1.882, 0.118
+  Eigen::MatrixXd q(2, 2);
+  q << 0, 0, 0.2, 0.8;
+  std::vector<ChoiceRecord> choices;
+  const std::string xml = derived_cmc_task_set(model, q, 10, &choices);
+  pugi::xml_document doc;
+  ASSERT_TRUE(doc.load_string(xml.c_str()));
+  std::map<std::string, double> w;
+  for (pugi::xml_node j : doc.child("OpenSimDocument").child("CMC_TaskSet").child("objects").children("CMC_Joint")) {
+    EXPECT_EQ(std::string(j.child_value("kp")), "100 1 1");
+    EXPECT_EQ(std::string(j.child_value("kv")), "20 1 1");
+    w[j.child_value("coordinate")] = std::stod(j.child_value("weight"));
+  }
+  ASSERT_EQ(w.size(), 2u);
+  const double a = 1 / 0.04, b = 1 / 0.64, mean = (a + b) / 2;
+  EXPECT_NEAR(w["r_shoulder_elev"], a / mean, 1e-9);
+  EXPECT_NEAR(w["r_elbow_flex"], b / mean, 1e-9);
+  int weights = 0;
+  for (const auto& c : choices) weights += c.name.rfind("cmc.weight.", 0) == 0;
+  EXPECT_EQ(weights, 2);
+}
+
+// the OpenSim reference cases with automatic settings instead of their hand-made files
+
+std::string run(const std::string& args, const fs::path& log) {
+  return std::string(COHORT_BINARY) + " " + args + " > " + log.string() + " 2>&1";
+}
+
+Table so_activations(const fs::path& dir, const std::string& force_set) {
+  const auto R = test::reference_dir() / "gait10dof18musc_walk";
+  std::ostringstream m;
+  m << "[experiment]\nname = \"auto\"\nmodel = \"" << (R / "subject01.osim").string() << "\"\noutput = \"out\"\n"
+    << "stages = [\"ik\", \"id\", \"so\"]\n"
+    << "[parameters.ik]\ntask_set = \"" << (R / "IK/walk_Setup_IK.xml").string() << "\"\n"
+    << "[parameters.so]\nforce_set = \"" << force_set << "\"\n"
+    << "[[subject]]\nid = \"S\"\nmass_kg = 72.6\n"
+    << "[[trial]]\nsubject = \"S\"\nid = \"walk\"\nmarkers = \"" << (R / "subject01_walk.trc").string()
+    << "\"\nexternal_loads = \"" << (R / "subject01_walk_grf.xml").string() << "\"\ntime = [0.7, 1.1]\n";
+  fs::create_directories(dir);
+  std::ofstream(dir / "manifest.toml") << m.str();
+  EXPECT_EQ(test::shell(run("run " + (dir / "manifest.toml").string(), dir / "log.txt")), 0) << test::slurp(dir / "log.txt");
+  return read_sto((dir / "out/S/walk/so_activation.sto").string());
+}
+
+TEST(AutomaticSettingsReference, Gait10dofStaticOptimizationAgreesWithTheHandMadeReserves) {
+  REQUIRE_REFERENCE();
+  const auto R = test::reference_dir() / "gait10dof18musc_walk";
+  const fs::path base = test::temp_dir("auto_so");
+  const Table hand = so_activations(base / "hand", (R / "CMC/gait10dof_Reserve_Actuators.xml").string());
+  const Table automatic = so_activations(base / "auto", "");
+  ASSERT_EQ(hand.rows(), automatic.rows());
+  double worst = 0;
+  std::string worst_muscle;
+  int muscles = 0;
+  const Model model = read_osim((R / "subject01.osim").string());
+  for (int c = 0; c < hand.cols(); ++c) {
+    const int a = automatic.column(hand.labels[c]);
+    const int f = model.force_index(hand.labels[c]);
+    if (a < 0 || f < 0 || model.forces[f].category != Force::Category::Muscle) continue;  // reserves
+    ++muscles;
+    const double rms = std::sqrt((hand.data.col(c) - automatic.data.col(a)).squaredNorm() / hand.rows());
+    if (rms > worst) {
+      worst = rms;
+      worst_muscle = hand.labels[c];
+    }
+  }
+  std::cout << "SO activations, automatic vs hand-made reserves: worst RMS " << worst << " (" << worst_muscle << ") over "
+            << muscles << " muscles\n";
+  EXPECT_EQ(muscles, 18);
+  // within the CMC issue's activation tolerance (0.1); the reserves differ (1 N m by hand, sized
+  // for a 1% share here), so the muscles carry up to 1% less
+  EXPECT_LT(worst, 0.1);
+}
+
+TEST(AutomaticSettingsReference, Arm26CmcWithDerivedTasksAndAutomaticReserves) {
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "arm26_core_tests/cmc";
+  const fs::path out = test::temp_dir("auto_cmc");
+  const Model model = read_osim((dir / "arm26.osim").string());
+  // the desired kinematics in model units, for the tasks' weights and the reserves' poses
+  const Table ik = read_sto((dir / "arm26_InverseKinematics.mot").string());
+  Eigen::MatrixXd q(ik.rows(), model.nq());
+  for (int k = 0; k < model.nq(); ++k) {
+    const int c = ik.column(model.coordinates[k].name);
+    ASSERT_GE(c, 0);
+    q.col(k) = ik.data.col(c) * (ik.in_degrees && model.coordinates[k].motion == MotionType::Rotational ? M_PI / 180 : 1);
+  }
+  std::ofstream(out / "tasks.xml") << derived_cmc_task_set(model, q, 10);
+  std::ofstream(out / "reserves.xml") << reserve_force_set_xml(model, automatic_reserves(model, q, Table()));
+  // the setup as it is (hand-made tasks and reserves), and with the automatic ones
+  auto run_setup = [&](bool automatic, const fs::path& where) {
+    pugi::xml_document doc;
+    EXPECT_TRUE(doc.load_file((dir / "arm26_Setup_CMC.xml").c_str()));
+    pugi::xml_node tool = doc.child("OpenSimDocument").child("CMCTool");
+    auto set = [&](const char* tag, const std::string& v) { tool.child(tag).text().set(v.c_str()); };
+    set("model_file", (dir / "arm26.osim").string());
+    set("desired_kinematics_file", (dir / "arm26_InverseKinematics.mot").string());
+    set("task_set_file", automatic ? (out / "tasks.xml").string() : (dir / "arm26_ComputedMuscleControl_Tasks.xml").string());
+    set("force_set_files", automatic ? (out / "reserves.xml").string() : (dir / "arm26_Reserve_Actuators.xml").string());
+    set("results_directory", where.string());
+    fs::create_directories(where);
+    doc.save_file((where / "setup.xml").c_str());
+    CmcRunSummary summary;
+    run_cmc_tool(SetupFile((where / "setup.xml").string()), RunToolOptions{}, nullptr, &summary);
+    EXPECT_EQ(summary.status, CmcResult::Status::Success) << summary.message;
+    return read_sto(summary.states_file);
+  };
+  const Table result = run_setup(true, out / "automatic"), hand = run_setup(false, out / "hand");
+  // the standard's 3.x labels as the result's 4.x state paths
+  Table standard = read_sto((dir / "std_arm26_states.sto").string());
+  for (auto& label : standard.labels) {
+    std::string name = label, quantity = "value";
+    const LabelKey k = canonical_label(label);
+    if (!k.quantity.empty()) {
+      name = k.name;
+      quantity = k.quantity;
+    } else if (label.size() > 2 && label.compare(label.size() - 2, 2, "_u") == 0) {
+      name = label.substr(0, label.size() - 2);
+      quantity = "speed";
+    }
+    const int c = result.find(name, quantity);
+    if (c >= 0) label = result.labels[c];
+  }
+  auto worst = [](const std::vector<test::ColumnRms>& cols, std::string& label) {
+    double w = 0;
+    for (const auto& r : cols)
+      if (r.rms > w) {
+        w = r.rms;
+        label = r.label;
+      }
+    return w;
+  };
+  std::string l1, l2, l3;
+  const auto vs_std = test::compare_columns(result, standard), hand_std = test::compare_columns(hand, standard),
+             vs_hand = test::compare_columns(result, hand);
+  const double w1 = worst(vs_std, l1), w2 = worst(hand_std, l2), w3 = worst(vs_hand, l3);
+  std::cout << "arm26 CMC, derived tasks and automatic reserves: worst state RMS vs OpenSim's standard " << w1 << " (" << l1
+            << "); the hand-made setup " << w2 << " (" << l2 << "); automatic vs hand-made " << w3 << " (" << l3 << ")\n";
+  EXPECT_GE(vs_std.size(), 16u);
+  // OpenSim's testCMCArm26 tolerance is 0.01; cohort's hand-made run is 0.0115 on BICshort's
+  // activation (issue 6: OpenSim's loosely converged optimum), which the automatic settings share
+  EXPECT_LT(w1, 0.012);
+  EXPECT_LT(w3, 0.01);
+}
+
+}  // namespace
+}  // namespace cohort
