@@ -113,8 +113,10 @@ class ManifestLoader {
     }
     read_parameters(root, exp, m);
     // default stages: static optimization only when the parameter set gives it its reserve and
-    // residual actuators (a floating-base model has no solution without them)
-    if (default_stages_ && problems_.empty() && m.parameters.string("so", "force_set").empty())
+    // residual actuators, a file or the automatic ones (a floating-base model has no solution
+    // without them)
+    if (default_stages_ && problems_.empty() && m.parameters.string("so", "force_set").empty() &&
+        !m.parameters.boolean("so", "automatic_reserves"))
       m.stages.erase(std::remove(m.stages.begin(), m.stages.end(), "so"), m.stages.end());
     read_subjects(root, m);
     if (m.has_stage("scale") && !default_stages_) check_scaling(m);

@@ -441,6 +441,44 @@ TEST(Example, MarkerNamesInAnotherSpellingAreMatchedToTheModel) {
   EXPECT_NE(note[0][0].find("RSHO -> R_ACR (marker_names)"), std::string::npos) << note[0][0];
 }
 
+TEST(Example, ATrialWithoutATimeRangeRunsWhereItsMarkersAre) {
+  // S01/T1_handheld with 12 of its 18 markers missing over its first 0.2 s and its last 0.1 s
+  // (the subject not yet in the capture volume): IK and what follows run over the stretch where
+  // at least 70% of them are, and the choice is recorded
+  const fs::path& src = example();
+  const fs::path d = test::temp_dir("example_range") / "pointing";
+  fs::copy(src, d, fs::copy_options::recursive);
+  fs::remove_all(d / "out");
+  MarkerTable trc = read_trc((d / "data/S01/T1_handheld.trc").string());
+  const double t_end = trc.time[trc.num_frames() - 1];
+  int blanked = 0;
+  for (Eigen::Index r = 0; r < trc.num_frames(); ++r) {
+    if (trc.time[r] >= 0.2 - 1e-9 && trc.time[r] <= t_end - 0.1 + 1e-9) continue;
+    for (int k = 0; k < 12; ++k) trc.xyz.block<1, 3>(r, 3 * k).setConstant(std::nan(""));
+    ++blanked;
+  }
+  ASSERT_GT(blanked, 10);
+  write_trc(trc, (d / "data/S01/T1_handheld.trc").string());
+  ASSERT_EQ(test::shell(run("run " + (d / "manifest.toml").string(), d.parent_path() / "run.txt")), 0)
+      << test::slurp(d.parent_path() / "run.txt");
+  const fs::path db = d / "out/results.db";
+  const auto start = query(db, "SELECT value, note FROM choice WHERE name = 'time.start_s'");
+  const auto end = query(db, "SELECT value FROM choice WHERE name = 'time.end_s'");
+  ASSERT_EQ(start.size(), 1u);  // that trial only
+  ASSERT_EQ(end.size(), 1u);
+  const double dt = trc.time[1] - trc.time[0];
+  EXPECT_NEAR(std::stod(start[0][0]), 0.2, dt / 2);
+  EXPECT_NEAR(std::stod(end[0][0]), t_end - 0.1, dt / 2);
+  EXPECT_NE(start[0][1].find("70%"), std::string::npos) << start[0][1];
+  const Table ik = read_sto((d / "out/S01/T1_handheld/ik.mot").string());
+  EXPECT_NEAR(ik.time[0], 0.2, dt / 2);
+  EXPECT_NEAR(ik.time[ik.rows() - 1], t_end - 0.1, dt / 2);
+  const Table so = read_sto((d / "out/S01/T1_handheld/so_activation.sto").string());
+  EXPECT_GE(so.time[0], 0.2 - dt / 2);
+  // and every trial is done with its flags passing
+  EXPECT_EQ(query(db, "SELECT COUNT(*) FROM trial_run WHERE status = 'done'")[0][0], "8");
+}
+
 TEST(Example, RunsWithNoSetupFilesAndScalesNearTheTruth) {
   // the example is a model, data and a manifest: no ScaleTool, task set or reserve file
   const fs::path& d = example();
