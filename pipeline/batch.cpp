@@ -769,16 +769,22 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       const bool ok = summary.status == CmcResult::Status::Success;
       o.stages.push_back({"cmc", ok ? "done" : "failed", summary.windows, since(t0),
                           ok ? failures : summary.message + (failures.empty() ? "" : " (" + failures + ")")});
-      // trust flag: the largest tracking error of a rotational coordinate (degrees)
+      // trust flags: the largest tracking error of a rotational coordinate (degrees) and of a
+      // translational one (m), when the model has such coordinates
       for (const auto& sr : o.series)
         if (sr.file == "cmc_perr.sto") {
-          double worst = 0;
+          double worst_rot = -1, worst_trans = -1;
           for (Eigen::Index c = 0; c < sr.table.cols(); ++c) {
             const int qi = model.coordinate_index(sr.table.labels[c]);
-            if (qi < 0 || model.coordinates[qi].motion != MotionType::Rotational) continue;
-            worst = std::max(worst, sr.table.data.col(c).cwiseAbs().maxCoeff() * 180 / M_PI);
+            if (qi < 0) continue;
+            const double e = sr.table.data.col(c).cwiseAbs().maxCoeff();
+            if (model.coordinates[qi].motion == MotionType::Rotational) worst_rot = std::max(worst_rot, e * 180 / M_PI);
+            else worst_trans = std::max(worst_trans, e);
           }
-          record_quality(o, "cmc_tracking_error_deg", worst, P.number("quality", "cmc_tracking_error_deg"));
+          if (worst_rot >= 0)
+            record_quality(o, "cmc_tracking_error_deg", worst_rot, P.number("quality", "cmc_tracking_error_deg"));
+          if (worst_trans >= 0)
+            record_quality(o, "cmc_tracking_error_m", worst_trans, P.number("quality", "cmc_tracking_error_m"));
         }
       if (!ok) throw InputError(setup, 0, "CMC stopped: " + summary.message);
     }
