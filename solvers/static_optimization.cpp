@@ -371,8 +371,14 @@ StaticOptimizationModel make_static_optimization_model(const Model& model, bool 
       so.lower[j] = 0.01;
   }
   std::vector<bool> constrained(model.nq(), false);
-  for (const CoordinateCoupler& c : model.couplers)
-    if (c.enabled && c.dependent >= 0) constrained[c.dependent] = true;
+  for (const CoordinateCoupler& c : model.couplers) {
+    if (!c.enabled || c.dependent < 0) continue;
+    if (c.independent.size() != 1 || !c.function)
+      throw InputError(model.file, c.line,
+                       "CoordinateCouplerConstraint '" + c.name +
+                           "': static optimization takes couplers with one independent coordinate");
+    constrained[c.dependent] = true;
+  }
   for (int i = 0; i < model.nq(); ++i) {
     const Coordinate& c = model.coordinates[i];
     if (c.locked || c.prescribed || constrained[i]) continue;
@@ -402,6 +408,17 @@ void build_static_optimization_frame(const StaticOptimizationModel& so, Workspac
     tau_passive[f.coordinate] += v;
   }
 
+  // a coupled coordinate's generalized force acts on its independent coordinate through the
+  // coupler (virtual work: δq_dep = s f'(q_ind) δq_ind), so the rows of the independent
+  // coordinates take the dependents' rows times s f'(q_ind); the dependents' rows go
+  std::vector<std::pair<int, std::pair<int, double>>> carry;  // dependent -> (independent, s f')
+  for (const CoordinateCoupler& c : model.couplers)
+    if (c.enabled && c.dependent >= 0 && c.independent.size() == 1 && c.function)
+      carry.push_back({c.dependent, {c.independent[0], c.scale_factor * c.function->eval(q[c.independent[0]]).df}});
+  auto carried = [&](Eigen::VectorXd& g) {
+    for (const auto& [d, iw] : carry) g[iw.first] += iw.second * g[d];
+  };
+
   frame.problem.A.resize(nr, na);
   frame.problem.b.resize(nr);
   frame.problem.lower.resize(na);
@@ -425,12 +442,12 @@ void build_static_optimization_frame(const StaticOptimizationModel& so, Workspac
       actuator_generalized_force(model, ws, f, col);
       frame.optimal_force[j] = f.optimal_force;
     }
+    carried(col);
     for (Eigen::Index r = 0; r < nr; ++r) frame.problem.A(r, j) = col[so.free_coordinates[r]];
   }
-  for (Eigen::Index r = 0; r < nr; ++r) {
-    const int c = so.free_coordinates[r];
-    frame.problem.b[r] = tau[c] - tau_passive[c];
-  }
+  Eigen::VectorXd need = tau - tau_passive;
+  carried(need);
+  for (Eigen::Index r = 0; r < nr; ++r) frame.problem.b[r] = need[so.free_coordinates[r]];
 }
 
 }  // namespace cohort

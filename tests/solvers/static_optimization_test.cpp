@@ -6,7 +6,11 @@
 #include <iostream>
 #include <random>
 
+#include "model/geometry_path.hpp"
+#include "model/kinematics.hpp"
+#include "model/osim_reader.hpp"
 #include "solvers/static_optimization.hpp"
+#include "tests/test_support.hpp"
 
 namespace cohort {
 namespace {
@@ -107,6 +111,69 @@ TEST(StaticOptimization, OptionsValidate) {
   o.activation_exponent = 3;
   o.method = StaticOptimizationOptions::Method::DenseQP;
   EXPECT_NE(o.validate(), "");
+}
+
+// ---- frames of a model with a CoordinateCouplerConstraint ------------------------------------
+
+
+TEST(StaticOptimizationFrame, CoupledCoordinatesCarryTheirGeneralizedForces) {
+  // walk_armless18musc: the patella's knee_angle_r_beta = knee_angle_r (a coupler). A muscle's
+  // column and the needed generalized force on knee_angle_r are those of the model reduced to
+  // its independent coordinates: by central differences along the coupler, of the path length
+  // (-F0 dL/dq) and of the potential energy (at rest, b = dV/dq)
+  REQUIRE_REFERENCE();
+  const Model model =
+      read_osim((test::reference_dir() / "walk_armless18musc_emg/subject_walk_armless_18musc.osim").string());
+  const int knee = model.coordinate_index("knee_angle_r"), beta = model.coordinate_index("knee_angle_r_beta");
+  ASSERT_GE(knee, 0);
+  ASSERT_GE(beta, 0);
+  const StaticOptimizationModel so = make_static_optimization_model(model, false);
+  Eigen::Index row = -1;
+  for (std::size_t r = 0; r < so.free_coordinates.size(); ++r) {
+    EXPECT_NE(so.free_coordinates[r], beta);  // the dependent has no row
+    if (so.free_coordinates[r] == knee) row = static_cast<Eigen::Index>(r);
+  }
+  ASSERT_GE(row, 0);
+  Eigen::VectorXd q = model.default_q();
+  q[knee] = -0.6;
+  q[beta] = -0.6;
+  Workspace ws(model);
+  StaticOptimizationFrame frame;
+  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(model.nq());
+  build_static_optimization_frame(so, ws, q, zero, zero, nullptr, frame);
+  // q along the coupler
+  auto along = [&](double dk) {
+    Eigen::VectorXd p = q;
+    p[knee] += dk;
+    p[beta] = p[knee];
+    return p;
+  };
+  const double h = 1e-6;
+  int checked = 0;
+  for (std::size_t j = 0; j < so.actuators.size(); ++j) {
+    const Force& f = model.forces[so.actuators[j]];
+    if (f.name != "vasint_r" && f.name != "recfem_r" && f.name != "bfsh_r") continue;
+    double L[2];
+    for (int s = 0; s < 2; ++s) {
+      const Eigen::VectorXd p = along(s ? -h : h);
+      forward_kinematics(model, ws, p);
+      L[s] = geometry_path_length(model, ws, p, f.path);
+    }
+    const double expected = -f.max_isometric_force * (L[0] - L[1]) / (2 * h);
+    EXPECT_NEAR(frame.problem.A(row, static_cast<Eigen::Index>(j)), expected, 1e-5 * std::abs(expected) + 1e-6) << f.name;
+    ++checked;
+  }
+  EXPECT_EQ(checked, 3);
+  double V[2];
+  for (int s = 0; s < 2; ++s) {
+    const Eigen::VectorXd p = along(s ? -h : h);
+    forward_kinematics(model, ws, p);
+    double v = 0;
+    for (int b = 1; b < model.nbodies(); ++b) v -= model.bodies[b].mass * model.gravity.dot(ws.X_GB[b].apply(model.bodies[b].com));
+    V[s] = v;
+  }
+  const double dV = (V[0] - V[1]) / (2 * h);
+  EXPECT_NEAR(frame.problem.b[row], dV, 1e-5 * std::abs(dV) + 1e-6);
 }
 
 }  // namespace
