@@ -82,8 +82,6 @@ SoSetup read_so_setup(const SetupFile& s) {
   o.step_interval = static_cast<int>(xml::number(doc, so, "step_interval", 1));
   if (o.step_interval < 1) throw s.error(so.child("step_interval"), "step_interval must be a positive integer");
   o.use_model_force_set = xml::boolean(doc, so, "use_model_force_set", true);
-  if (!o.use_model_force_set)
-    throw s.error(so.child("use_model_force_set"), "use_model_force_set false is not supported yet");
   o.activation_exponent = xml::number(doc, so, "activation_exponent", 2);
   o.use_muscle_physiology = xml::boolean(doc, so, "use_muscle_physiology", true);
   o.convergence = xml::number(doc, so, "optimizer_convergence_criterion", 1e-4);
@@ -125,6 +123,40 @@ double coordinate_limit_energy(const Model& model, const Force& f, double q) {
   return e;
 }
 
+// StaticOptimization with use_model_force_set false (OpenSim's
+// CoordinateActuator::CreateForceSetOfCoordinateActuatorsForModel): what SO solves for is a
+// CoordinateActuator "<coordinate>_actuator" of optimal force 1 on every unconstrained
+// coordinate (not locked, prescribed or coupled), in the model's coordinate order; the model's
+// muscles go, its passive forces stay and act, and its other actuators stay off (OpenSim
+// disables their controllers). With p = 2 the controls are the generalized forces that inverse
+// dynamics needs beyond the passive ones.
+Model with_coordinate_actuators_only(const Model& in) {
+  Model m = in;
+  m.forces.clear();
+  std::vector<bool> coupled(in.nq(), false);
+  for (const auto& c : in.couplers)
+    if (c.enabled && c.dependent >= 0) coupled[c.dependent] = true;
+  for (int k = 0; k < in.nq(); ++k) {
+    const Coordinate& c = in.coordinates[k];
+    if (c.locked || c.prescribed || coupled[k]) continue;
+    Force f;
+    f.name = c.name + "_actuator";
+    f.type = "CoordinateActuator";
+    f.category = Force::Category::Actuator;
+    f.coordinate = k;
+    f.optimal_force = 1;
+    m.forces.push_back(f);
+  }
+  for (const Force& f : in.forces) {
+    if (f.category == Force::Category::Muscle) continue;
+    Force g = f;
+    if (g.category == Force::Category::Actuator) g.enabled = false;
+    m.forces.push_back(g);
+  }
+  m.finalize();
+  return m;
+}
+
 }  // namespace
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt) {
@@ -145,6 +177,7 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
     model = without_duplicate_forces(model, w);
     for (const auto& x : w) ctx.warn(x);
   }
+  if (!s.use_model_force_set) model = with_coordinate_actuators_only(model);
 
   // coordinates in model units; a coordinate the file lacks keeps its default
   const Table file = read_sto(s.coordinates_file);

@@ -17,6 +17,9 @@
 #include <iostream>
 
 #include "model/function.hpp"
+#include "model/workspace.hpp"
+#include "model/osim_reader.hpp"
+#include "model/dynamics.hpp"
 #include "pipeline/run_so.hpp"
 #include "pipeline/sto.hpp"
 #include "tests/test_support.hpp"
@@ -171,6 +174,65 @@ TEST(StaticOptimizationReference, Arm26ElbowFlexOpenSim46) {
   const SoRun r = run(setup, tmp);
   check("arm26_elbow_flex vs 4.6", r, test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto",
         {}, 0.025, 0);
+}
+
+TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDynamics) {
+  // use_model_force_set false: a CoordinateActuator (optimal force 1) per free coordinate
+  // replaces the muscles, so with p = 2 each control is the generalized force the motion needs;
+  // on arm26 with an analytic motion it equals inverse dynamics at the exact q, q̇, q̈
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
+  const fs::path tmp = test::temp_dir("so_no_forceset");
+  const Model model = read_osim((dir / "arm26.osim").string());
+  const int sh = model.coordinate_index("r_shoulder_elev"), el = model.coordinate_index("r_elbow_flex");
+  auto motion = [&](double t, int d) {  // d-th derivative (rad)
+    const double w1 = 2 * M_PI, w2 = 3 * M_PI, a1 = 10 * M_PI / 180, a2 = 30 * M_PI / 180;
+    Eigen::Vector2d v;
+    const double s1 = std::sin(w1 * t), c1 = std::cos(w1 * t), s2 = std::sin(w2 * t), c2 = std::cos(w2 * t);
+    if (d == 0) v << 20 * M_PI / 180 + a1 * s1, 60 * M_PI / 180 + a2 * s2;
+    if (d == 1) v << a1 * w1 * c1, a2 * w2 * c2;
+    if (d == 2) v << -a1 * w1 * w1 * s1, -a2 * w2 * w2 * s2;
+    return v;
+  };
+  Table coords;
+  coords.name = "analytic";
+  coords.labels = {"r_shoulder_elev", "r_elbow_flex"};
+  coords.in_degrees = true;
+  coords.in_degrees_stated = true;
+  const int n = 1001;
+  coords.time = Eigen::VectorXd::LinSpaced(n, 0, 1);
+  coords.data.resize(n, 2);
+  for (int i = 0; i < n; ++i) coords.data.row(i) = motion(coords.time[i], 0).transpose() * 180 / M_PI;
+  write_sto(coords, (tmp / "analytic.mot").string());
+  const std::string setup = patched(dir / "arm26_Setup_StaticOptimization.xml",
+                                    {{"coordinates_file", (tmp / "analytic.mot").string()},
+                                     {"lowpass_cutoff_frequency_for_coordinates", "-1"},
+                                     {"initial_time", "0"},
+                                     {"final_time", "1"}},
+                                    tmp, {{"use_model_force_set", "false"}, {"start_time", "0"}, {"end_time", "1"}, {"step_interval", "1"}});
+  const SoRun r = run(setup, tmp);
+  ASSERT_EQ(r.activation.labels, (std::vector<std::string>{"r_shoulder_elev_actuator", "r_elbow_flex_actuator"}));
+  Workspace ws(model);
+  double worst = 0, range = 0;
+  int frames = 0;
+  for (Eigen::Index f = 0; f < r.activation.rows(); ++f) {
+    const double t = r.activation.time[f];
+    if (t < 0.1 || t > 0.9) continue;  // away from the splines' ends
+    Eigen::VectorXd q = model.default_q(), qd = Eigen::VectorXd::Zero(model.nq()), qdd = qd;
+    const Eigen::Vector2d a = motion(t, 0), b = motion(t, 1), c = motion(t, 2);
+    q[sh] = a[0], q[el] = a[1], qd[sh] = b[0], qd[el] = b[1], qdd[sh] = c[0], qdd[el] = c[1];
+    const Eigen::VectorXd tau = rnea(model, ws, q, qd, qdd, nullptr);
+    for (int k = 0; k < 2; ++k) {
+      const double want = tau[k == 0 ? sh : el];
+      worst = std::max(worst, std::abs(r.activation.data(f, k) - want));
+      range = std::max(range, std::abs(want));
+    }
+    ++frames;
+  }
+  std::cout << "use_model_force_set false: " << frames << " frames, worst |control - ID| " << worst << " N m (peak "
+            << range << ")\n";
+  EXPECT_GT(frames, 700);
+  EXPECT_LT(worst, 1e-3 * range);
 }
 
 }  // namespace
