@@ -38,6 +38,7 @@ namespace {
 
 struct SoSetup {
   std::string name, model_file, coordinates_file, external_loads_file, results_directory;
+  std::string states_file, speeds_file;
   bool replace_force_set = false;
   std::vector<std::string> force_set_files;
   double initial_time = 0, final_time = 1;
@@ -62,11 +63,10 @@ SoSetup read_so_setup(const SetupFile& s) {
   o.initial_time = s.number("initial_time", 0);
   o.final_time = s.number("final_time", 1);
   o.lowpass_cutoff = s.number("lowpass_cutoff_frequency_for_coordinates", -1);
-  if (!s.file("states_file").empty())
-    throw s.error(s.node().child("states_file"), "a states_file is not supported yet; give a coordinates_file");
-  if (!s.file("speeds_file").empty())
-    throw s.error(s.node().child("speeds_file"), "a speeds_file is not supported yet");
-  if (o.coordinates_file.empty()) throw s.error(s.node(), "the setup names no <coordinates_file>");
+  o.states_file = s.file("states_file");
+  o.speeds_file = s.file("speeds_file");
+  if (o.coordinates_file.empty() && o.states_file.empty())
+    throw s.error(s.node(), "the setup names neither a <coordinates_file> nor a <states_file>");
   pugi::xml_node so;
   for (pugi::xml_node n : s.node().child("AnalysisSet").child("objects").children()) {
     if (std::string(n.name()) == "StaticOptimization") {
@@ -179,24 +179,77 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
   }
   if (!s.use_model_force_set) model = with_coordinate_actuators_only(model);
 
-  // coordinates in model units; a coordinate the file lacks keeps its default
-  const Table file = read_sto(s.coordinates_file);
+  // coordinates in model units; a coordinate the file lacks keeps its default. A states_file
+  // (OpenSim's AnalyzeTool: it wins over coordinates_file and speeds_file, and is not filtered)
+  // gives the coordinates from its value columns and the speeds from its speed columns.
+  Table file, speeds;
+  std::string speeds_source;
+  const bool from_states = !s.states_file.empty();
+  if (from_states) {
+    if (!s.coordinates_file.empty()) ctx.warn("coordinates_file is ignored since states_file is set (as OpenSim)");
+    if (!s.speeds_file.empty()) ctx.warn("speeds_file is ignored since states_file is set (as OpenSim)");
+    const Table states = read_sto(s.states_file);
+    file.name = states.name;
+    file.file = states.file;
+    file.time = states.time;
+    file.data.resize(states.rows(), 0);
+    speeds = file;
+    for (const auto& c : model.coordinates) {
+      const int v = states.find(c.name, "value"), u = states.find(c.name, "speed");
+      if (v >= 0) file.add_column(c.name, states.data.col(v));
+      if (u >= 0) speeds.add_column(c.name, states.data.col(u));
+    }
+    speeds_source = s.states_file;
+  } else {
+    file = read_sto(s.coordinates_file);
+    if (!s.speeds_file.empty()) {
+      speeds = read_sto(s.speeds_file);
+      speeds_source = s.speeds_file;
+    }
+  }
+  const std::string& q_source = from_states ? s.states_file : s.coordinates_file;
   std::vector<int> model_of_col, missing;
   const Table coords = coordinates_in_model_units(model, file, model_of_col, missing);
   for (int i : missing)
-    ctx.warn(fmt::format("{}: no column for coordinate '{}'; its default value {} is used", s.coordinates_file,
+    ctx.warn(fmt::format("{}: no column for coordinate '{}'; its default value {} is used", q_source,
                          model.coordinates[i].name, model.coordinates[i].default_value));
 
   CoordinateFilterOptions fo;
-  fo.lowpass_cutoff_hz = s.lowpass_cutoff;
+  fo.lowpass_cutoff_hz = from_states ? -1 : s.lowpass_cutoff;
   fo.start_time = s.initial_time;
   fo.end_time = s.final_time;
   fo.scheme = DerivativeScheme::analyze_tool;
-  const SmoothedCoordinates sm = prepare_coordinates(coords, fo);
-  if (!sm.ok()) throw InputError(s.coordinates_file, 0, "cannot prepare the coordinates: " + sm.message);
+  SmoothedCoordinates sm = prepare_coordinates(coords, fo);
+  if (!sm.ok()) throw InputError(q_source, 0, "cannot prepare the coordinates: " + sm.message);
   for (const auto& w : sm.warnings) ctx.warn(w);
+  if (!speeds_source.empty()) {
+    // given speeds (AnalyzeTool: linearly interpolated at the coordinates' rows, taken as
+    // radians, or converted when the file says inDegrees=yes) replace the differentiated ones,
+    // and the accelerations are the derivative of the quintic spline through them
+    for (std::size_t c = 0; c < model_of_col.size(); ++c) {
+      const Coordinate& coord = model.coordinates[model_of_col[c]];
+      int u = speeds.find(coord.name, "speed");
+      if (u < 0) u = speeds.column(coord.name);
+      if (u < 0)
+        throw InputError(speeds_source, 0, "no speed column for coordinate '" + coord.name + "' (expected " + coord.name +
+                                               ", " + coord.name + "_u or its state path .../speed)");
+      const double w = speeds.in_degrees && coord.motion == MotionType::Rotational ? M_PI / 180 : 1;
+      for (Eigen::Index r = 0; r < sm.time.size(); ++r) {
+        const double t = sm.time[r];
+        const Eigen::VectorXd& T = speeds.time;
+        Eigen::Index k = 0;
+        while (k + 2 < T.size() && T[k + 1] < t) ++k;
+        const double a = T.size() > 1 && T[k + 1] > T[k] ? std::clamp((t - T[k]) / (T[k + 1] - T[k]), 0.0, 1.0) : 0.0;
+        const double v0 = speeds.data(k, u), v1 = T.size() > 1 ? speeds.data(k + 1, u) : v0;
+        sm.qd(r, static_cast<Eigen::Index>(c)) = w * (v0 + a * (v1 - v0));
+      }
+    }
+    const std::vector<FunctionPtr> fit = gcv_spline_set(sm.time, sm.qd, 5, 0);
+    for (std::size_t c = 0; c < fit.size(); ++c)
+      for (Eigen::Index r = 0; r < sm.time.size(); ++r) sm.qdd(r, static_cast<Eigen::Index>(c)) = fit[c]->eval(sm.time[r]).df;
+  }
   // storage index of the first row (AnalyzeTool's iInitial), for the step_interval rule
-  const Table processed = opensim_filtered_coordinates(coords, s.lowpass_cutoff);
+  const Table processed = opensim_filtered_coordinates(coords, from_states ? -1 : s.lowpass_cutoff);
   const Eigen::Index i_initial = find_index(processed.time, s.initial_time);
 
   // the rows StaticOptimization records

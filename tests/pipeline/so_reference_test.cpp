@@ -235,5 +235,79 @@ TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDy
   EXPECT_LT(worst, 1e-3 * range);
 }
 
+TEST(StaticOptimizationReference, SpeedsFromASpeedsFileOrAStatesFile) {
+  // given speeds replace the differentiated ones, and the accelerations follow them: with
+  // speeds twice the motion's, the controls (use_model_force_set false) are inverse dynamics at
+  // (q, 2 q̇, 2 q̈); a states_file with value and speed columns (4.x state paths) the same
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
+  const fs::path tmp = test::temp_dir("so_speeds");
+  const Model model = read_osim((dir / "arm26.osim").string());
+  const int sh = model.coordinate_index("r_shoulder_elev"), el = model.coordinate_index("r_elbow_flex");
+  auto motion = [&](double t, int d) {
+    const double w1 = 2 * M_PI, w2 = 3 * M_PI, a1 = 10 * M_PI / 180, a2 = 30 * M_PI / 180;
+    const double s1 = std::sin(w1 * t), c1 = std::cos(w1 * t), s2 = std::sin(w2 * t), c2 = std::cos(w2 * t);
+    Eigen::Vector2d v;
+    if (d == 0) v << 20 * M_PI / 180 + a1 * s1, 60 * M_PI / 180 + a2 * s2;
+    if (d == 1) v << a1 * w1 * c1, a2 * w2 * c2;
+    if (d == 2) v << -a1 * w1 * w1 * s1, -a2 * w2 * w2 * s2;
+    return v;
+  };
+  const int n = 1001;
+  Table coords, speeds, states;
+  coords.time = speeds.time = states.time = Eigen::VectorXd::LinSpaced(n, 0, 1);
+  coords.labels = speeds.labels = {"r_shoulder_elev", "r_elbow_flex"};
+  states.labels = {"/jointset/r_shoulder/r_shoulder_elev/value", "/jointset/r_shoulder/r_shoulder_elev/speed",
+                   "/jointset/r_elbow/r_elbow_flex/value", "/jointset/r_elbow/r_elbow_flex/speed"};
+  coords.data.resize(n, 2);
+  speeds.data.resize(n, 2);
+  states.data.resize(n, 4);
+  for (int i = 0; i < n; ++i) {
+    const double t = coords.time[i];
+    coords.data.row(i) = motion(t, 0).transpose();
+    speeds.data.row(i) = 2 * motion(t, 1).transpose();
+    states.data.row(i) << coords.data(i, 0), speeds.data(i, 0), coords.data(i, 1), speeds.data(i, 1);
+  }
+  coords.name = speeds.name = states.name = "analytic";
+  coords.in_degrees_stated = speeds.in_degrees_stated = states.in_degrees_stated = true;  // radians
+  write_sto(coords, (tmp / "q.sto").string());
+  write_sto(speeds, (tmp / "u.sto").string());
+  write_sto(states, (tmp / "states.sto").string());
+  auto controls = [&](const std::vector<std::pair<std::string, std::string>>& files, const std::string& tag) {
+    std::vector<std::pair<std::string, std::string>> props = files;
+    for (const auto& p : std::vector<std::pair<std::string, std::string>>{
+             {"lowpass_cutoff_frequency_for_coordinates", "-1"}, {"initial_time", "0"}, {"final_time", "1"}})
+      props.push_back(p);
+    fs::create_directories(tmp / tag);
+    const std::string setup = patched(dir / "arm26_Setup_StaticOptimization.xml", props, tmp / tag,
+                                      {{"use_model_force_set", "false"}, {"start_time", "0"}, {"end_time", "1"}});
+    return run(setup, tmp / tag).activation;
+  };
+  const Table with_speeds = controls({{"coordinates_file", (tmp / "q.sto").string()}, {"speeds_file", (tmp / "u.sto").string()}}, "speeds");
+  const Table with_states = controls({{"coordinates_file", ""}, {"states_file", (tmp / "states.sto").string()}}, "states");
+  Workspace ws(model);
+  for (const Table* r : {&with_speeds, &with_states}) {
+    double worst = 0, range = 0;
+    int frames = 0;
+    for (Eigen::Index f = 0; f < r->rows(); ++f) {
+      const double t = r->time[f];
+      if (t < 0.1 || t > 0.9) continue;
+      Eigen::VectorXd q = model.default_q(), qd = Eigen::VectorXd::Zero(model.nq()), qdd = qd;
+      const Eigen::Vector2d a = motion(t, 0), b = 2 * motion(t, 1), c = 2 * motion(t, 2);
+      q[sh] = a[0], q[el] = a[1], qd[sh] = b[0], qd[el] = b[1], qdd[sh] = c[0], qdd[el] = c[1];
+      const Eigen::VectorXd tau = rnea(model, ws, q, qd, qdd, nullptr);
+      for (int k = 0; k < 2; ++k) {
+        worst = std::max(worst, std::abs(r->data(f, k) - tau[k == 0 ? sh : el]));
+        range = std::max(range, std::abs(tau[k == 0 ? sh : el]));
+      }
+      ++frames;
+    }
+    std::cout << (r == &with_speeds ? "speeds_file" : "states_file") << ": worst |control - ID(q, 2q', 2q'')| " << worst
+              << " N m (peak " << range << ")\n";
+    EXPECT_GT(frames, 700);
+    EXPECT_LT(worst, 1e-3 * range);
+  }
+}
+
 }  // namespace
 }  // namespace cohort
