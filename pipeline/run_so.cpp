@@ -341,6 +341,7 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
       if (so.passive[k] == i) {
         frc.labels.push_back(fo_.name);
         cols.push_back(passive.col(static_cast<Eigen::Index>(k)));
+        if (fo_.type != "CoordinateLimitForce") continue;  // OpenSim records the springs' force only
         Eigen::VectorXd pe(nf);
         for (Eigen::Index f = 0; f < nf; ++f) pe[f] = coordinate_limit_energy(model, fo_, q(f, fo_.coordinate));
         frc.labels.push_back("PotentialEnergy");

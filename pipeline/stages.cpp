@@ -6,6 +6,7 @@
 
 #include "model/error.hpp"
 #include "model/kinematics.hpp"
+#include "model/passive_forces.hpp"
 #include "pipeline/sto.hpp"
 #include "pipeline/tool_common.hpp"
 #include "pipeline/trial_loads.hpp"
@@ -159,14 +160,20 @@ IdStageOutput run_id_stage(const IdStageInput& in, const WarningSink& warn) {
   const Model& model = *in.model;
   const Table& file = *in.coordinates;
 
-  // forces that stay: actuators without a controller produce nothing; anything else that
+  // forces that stay: actuators without a controller produce nothing; passive elements act
+  // (OpenSim's generalized forces are what the motion needs beyond them); anything else that
   // would act is not modelled by inverse dynamics yet and must not be dropped silently
   std::vector<std::string> warnings;
   const std::vector<bool> off = forces_excluded(model, in.forces_to_exclude, &warnings);
   for (const auto& w : warnings) warn(w);
+  std::vector<int> passive;
   for (std::size_t i = 0; i < model.forces.size(); ++i) {
     const Force& f = model.forces[i];
     if (off[i] || !f.enabled || f.category == Force::Category::Actuator) continue;
+    if (f.category == Force::Category::Passive && is_modelled_passive_force(f)) {
+      passive.push_back(static_cast<int>(i));
+      continue;
+    }
     throw InputError(model.file, f.line,
                      fmt::format("{} '{}' is not excluded from inverse dynamics (forces_to_exclude), and cohort "
                                  "computes inverse dynamics without {} forces; exclude it",
@@ -211,6 +218,17 @@ IdStageOutput run_id_stage(const IdStageInput& in, const WarningSink& warn) {
     out.loads = external_load_series(model, *in.loads, sm.time, out.q);
   }
   out.result = solve_inverse_dynamics(model, out.q, qd, qdd, out.loads);
+  if (!passive.empty() && out.result.tau.rows() == frames) {
+    Workspace ws(model);
+    Eigen::VectorXd tp(model.nq());
+    for (Eigen::Index f = 0; f < frames; ++f) {
+      const Eigen::VectorXd qf = out.q.row(f).transpose(), qdf = qd.row(f).transpose();
+      forward_kinematics(model, ws, qf, qdf);
+      tp.setZero();
+      for (int i : passive) add_passive_generalized_force(model, ws, model.forces[i], qf, qdf, tp);
+      out.result.tau.row(f) -= tp.transpose();
+    }
+  }
   if (out.result.status != InverseDynamicsResult::Status::Success) warn(out.result.message);
 
   Table& g = out.generalized_forces;

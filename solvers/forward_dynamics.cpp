@@ -1,6 +1,8 @@
 // Muscle-driven forward dynamics with CVODE. See forward_dynamics.hpp.
 #include "solvers/forward_dynamics.hpp"
 
+#include "model/passive_forces.hpp"
+
 #include <cvode/cvode.h>
 #include <nvector/nvector_serial.h>
 #include <sunlinsol/sunlinsol_dense.h>
@@ -93,10 +95,7 @@ void forward_dynamics_derivative(const ForwardDynamicsModel& fd, Workspace& ws, 
     actuator_generalized_force(model, ws, model.forces[fd.actuators[j]], col);
     tau.noalias() += u[nm + static_cast<Eigen::Index>(j)] * col;
   }
-  for (int p : fd.passive) {
-    const Force& f = model.forces[p];
-    tau[f.coordinate] += coordinate_limit_force(model, f, q[f.coordinate], qd[f.coordinate]);
-  }
+  for (int p : fd.passive) add_passive_generalized_force(model, ws, model.forces[p], q, qd, tau);
   // M_ff q̈_f = (τ − (C + G − Jᵀ f_ext))_f
   const Eigen::VectorXd bias = rnea(model, ws, q, qd, Eigen::VectorXd::Zero(nq), f_ext);
   const Eigen::MatrixXd& M = crba(model, ws, q);

@@ -2,6 +2,8 @@
 // dense QP for p = 2. See static_optimization.hpp.
 #include "solvers/static_optimization.hpp"
 
+#include "model/passive_forces.hpp"
+
 // Ipopt is opened with dlopen at the first frame that needs it (solvers/ipopt_library.hpp): about
 // a third of the process start time of `cohort run-tool` was loading it and its dependencies.
 #include <dlfcn.h>
@@ -354,7 +356,7 @@ StaticOptimizationModel make_static_optimization_model(const Model& model, bool 
       so.muscles.emplace_back();
       so.is_muscle.push_back(false);
     } else {
-      if (f.type != "CoordinateLimitForce")
+      if (!is_modelled_passive_force(f))
         throw InputError(model.file, f.line,
                          f.type + " '" + f.name + "' would act during static optimization and is not modelled; disable it");
       so.passive.push_back(i);
@@ -401,12 +403,9 @@ void build_static_optimization_frame(const StaticOptimizationModel& so, Workspac
 
   Eigen::VectorXd tau_passive = Eigen::VectorXd::Zero(nq);
   frame.passive_force.resize(static_cast<Eigen::Index>(so.passive.size()));
-  for (std::size_t k = 0; k < so.passive.size(); ++k) {
-    const Force& f = model.forces[so.passive[k]];
-    const double v = coordinate_limit_force(model, f, q[f.coordinate], qd[f.coordinate]);
-    frame.passive_force[static_cast<Eigen::Index>(k)] = v;
-    tau_passive[f.coordinate] += v;
-  }
+  for (std::size_t k = 0; k < so.passive.size(); ++k)
+    frame.passive_force[static_cast<Eigen::Index>(k)] =
+        add_passive_generalized_force(model, ws, model.forces[so.passive[k]], q, qd, tau_passive);
 
   // a coupled coordinate's generalized force acts on its independent coordinate through the
   // coupler (virtual work: δq_dep = s f'(q_ind) δq_ind), so the rows of the independent
