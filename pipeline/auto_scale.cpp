@@ -7,25 +7,10 @@
 #include <map>
 
 #include "model/error.hpp"
+#include "pipeline/svg.hpp"
 
 namespace cohort {
-namespace {
 
-std::string escaped(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
-    }
-  }
-  return out;
-}
-
-}  // namespace
 
 AutomaticScaleSetup automatic_scale_setup(const Model& generic, const MarkerTable& trc, const std::string& static_path,
                                           const AutomaticScaleOptions& options) {
@@ -113,25 +98,25 @@ AutomaticScaleSetup automatic_scale_setup(const Model& generic, const MarkerTabl
   for (const auto& [b, bodies] : scaled_by) {
     x += fmt::format("        <Measurement name=\"{}\">\n          <apply>true</apply>\n          <MarkerPairSet>\n"
                      "            <objects>\n",
-                     escaped(generic.bodies[b].name));
+                     svg::escape(generic.bodies[b].name));
     for (const auto& [i, j] : pairs[b])
-      x += fmt::format("              <MarkerPair><markers> {} {}</markers></MarkerPair>\n", escaped(generic.markers[i].name),
-                       escaped(generic.markers[j].name));
+      x += fmt::format("              <MarkerPair><markers> {} {}</markers></MarkerPair>\n", svg::escape(generic.markers[i].name),
+                       svg::escape(generic.markers[j].name));
     x += "            </objects>\n          </MarkerPairSet>\n          <BodyScaleSet>\n            <objects>\n";
     for (int s : bodies)
-      x += fmt::format("              <BodyScale name=\"{}\"><axes> X Y Z</axes></BodyScale>\n", escaped(generic.bodies[s].name));
+      x += fmt::format("              <BodyScale name=\"{}\"><axes> X Y Z</axes></BodyScale>\n", svg::escape(generic.bodies[s].name));
     x += "            </objects>\n          </BodyScaleSet>\n        </Measurement>\n";
   }
   x += fmt::format("      </objects>\n    </MeasurementSet>\n    <marker_file>{}</marker_file>\n"
                    "    <time_range> {}</time_range>\n    <preserve_mass_distribution>true</preserve_mass_distribution>\n"
                    "  </ModelScaler>\n  <MarkerPlacer>\n    <apply>true</apply>\n    <IKTaskSet>\n      <objects>\n",
-                   escaped(static_path), range);
+                   svg::escape(static_path), range);
   for (int im : usable)
     x += fmt::format("        <IKMarkerTask name=\"{}\"><apply>true</apply><weight>1</weight></IKMarkerTask>\n",
-                     escaped(generic.markers[im].name));
+                     svg::escape(generic.markers[im].name));
   x += fmt::format("      </objects>\n    </IKTaskSet>\n    <marker_file>{}</marker_file>\n    <time_range> {}</time_range>\n"
                    "  </MarkerPlacer>\n</ScaleTool>\n</OpenSimDocument>\n",
-                   escaped(static_path), range);
+                   svg::escape(static_path), range);
   out.xml = x;
   return out;
 }

@@ -21,7 +21,7 @@ namespace cohort::svg {
 /// the weakest on white).
 const std::vector<std::string>& palette();
 
-/// Escapes &, <, >, " and ' for HTML/SVG text and attributes.
+/// Escapes &, <, >, " and ' for HTML/SVG/XML text and attributes.
 std::string escape(const std::string& s);
 
 struct Line {

@@ -72,4 +72,22 @@ std::vector<ColumnRms> compare_columns(const Table& result, const Table& standar
   return out;
 }
 
+Table relabel_standard(const Table& standard, const Table& result) {
+  Table s = standard;
+  for (auto& label : s.labels) {
+    std::string name = label, quantity = "value";
+    const LabelKey k = canonical_label(label);
+    if (!k.quantity.empty()) {
+      name = k.name;
+      quantity = k.quantity;
+    } else if (label.size() > 2 && label.compare(label.size() - 2, 2, "_u") == 0) {
+      name = label.substr(0, label.size() - 2);
+      quantity = "speed";
+    }
+    const int c = result.find(name, quantity);
+    if (c >= 0) label = result.labels[c];
+  }
+  return s;
+}
+
 }  // namespace cohort::test

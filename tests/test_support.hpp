@@ -32,6 +32,10 @@ struct ColumnRms {
   int n = 0;
 };
 std::vector<ColumnRms> compare_columns(const cohort::Table& result, const cohort::Table& standard);
+/// A states standard's 3.x labels (`BIClong.activation`, `r_elbow_flex_u`, bare coordinate
+/// names) renamed to the result's 4.x state paths for the same quantity, so compare_columns
+/// pairs them.
+cohort::Table relabel_standard(const cohort::Table& standard, const cohort::Table& result);
 
 }  // namespace cohort::test
 

@@ -265,21 +265,7 @@ TEST(AutomaticSettingsReference, Arm26CmcWithDerivedTasksAndAutomaticReserves) {
     return read_sto(summary.states_file);
   };
   const Table result = run_setup(true, out / "automatic"), hand = run_setup(false, out / "hand");
-  // the standard's 3.x labels as the result's 4.x state paths
-  Table standard = read_sto((dir / "std_arm26_states.sto").string());
-  for (auto& label : standard.labels) {
-    std::string name = label, quantity = "value";
-    const LabelKey k = canonical_label(label);
-    if (!k.quantity.empty()) {
-      name = k.name;
-      quantity = k.quantity;
-    } else if (label.size() > 2 && label.compare(label.size() - 2, 2, "_u") == 0) {
-      name = label.substr(0, label.size() - 2);
-      quantity = "speed";
-    }
-    const int c = result.find(name, quantity);
-    if (c >= 0) label = result.labels[c];
-  }
+  const Table standard = test::relabel_standard(read_sto((dir / "std_arm26_states.sto").string()), result);
   auto worst = [](const std::vector<test::ColumnRms>& cols, std::string& label) {
     double w = 0;
     for (const auto& r : cols)
