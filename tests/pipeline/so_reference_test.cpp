@@ -176,6 +176,17 @@ TEST(StaticOptimizationReference, Arm26ElbowFlexOpenSim46) {
         {}, 0.025, 0);
 }
 
+// an analytic arm26 motion (shoulder elevation, elbow flexion; rad) and its d-th derivative
+Eigen::Vector2d arm_motion(double t, int d) {
+  const double w1 = 2 * M_PI, w2 = 3 * M_PI, a1 = 10 * M_PI / 180, a2 = 30 * M_PI / 180;
+  const double s1 = std::sin(w1 * t), c1 = std::cos(w1 * t), s2 = std::sin(w2 * t), c2 = std::cos(w2 * t);
+  Eigen::Vector2d v;
+  if (d == 0) v << 20 * M_PI / 180 + a1 * s1, 60 * M_PI / 180 + a2 * s2;
+  if (d == 1) v << a1 * w1 * c1, a2 * w2 * c2;
+  if (d == 2) v << -a1 * w1 * w1 * s1, -a2 * w2 * w2 * s2;
+  return v;
+}
+
 TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDynamics) {
   // use_model_force_set false: a CoordinateActuator (optimal force 1) per free coordinate
   // replaces the muscles, so with p = 2 each control is the generalized force the motion needs;
@@ -185,15 +196,6 @@ TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDy
   const fs::path tmp = test::temp_dir("so_no_forceset");
   const Model model = read_osim((dir / "arm26.osim").string());
   const int sh = model.coordinate_index("r_shoulder_elev"), el = model.coordinate_index("r_elbow_flex");
-  auto motion = [&](double t, int d) {  // d-th derivative (rad)
-    const double w1 = 2 * M_PI, w2 = 3 * M_PI, a1 = 10 * M_PI / 180, a2 = 30 * M_PI / 180;
-    Eigen::Vector2d v;
-    const double s1 = std::sin(w1 * t), c1 = std::cos(w1 * t), s2 = std::sin(w2 * t), c2 = std::cos(w2 * t);
-    if (d == 0) v << 20 * M_PI / 180 + a1 * s1, 60 * M_PI / 180 + a2 * s2;
-    if (d == 1) v << a1 * w1 * c1, a2 * w2 * c2;
-    if (d == 2) v << -a1 * w1 * w1 * s1, -a2 * w2 * w2 * s2;
-    return v;
-  };
   Table coords;
   coords.name = "analytic";
   coords.labels = {"r_shoulder_elev", "r_elbow_flex"};
@@ -202,7 +204,7 @@ TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDy
   const int n = 1001;
   coords.time = Eigen::VectorXd::LinSpaced(n, 0, 1);
   coords.data.resize(n, 2);
-  for (int i = 0; i < n; ++i) coords.data.row(i) = motion(coords.time[i], 0).transpose() * 180 / M_PI;
+  for (int i = 0; i < n; ++i) coords.data.row(i) = arm_motion(coords.time[i], 0).transpose() * 180 / M_PI;
   write_sto(coords, (tmp / "analytic.mot").string());
   const std::string setup = patched(dir / "arm26_Setup_StaticOptimization.xml",
                                     {{"coordinates_file", (tmp / "analytic.mot").string()},
@@ -219,7 +221,7 @@ TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDy
     const double t = r.activation.time[f];
     if (t < 0.1 || t > 0.9) continue;  // away from the splines' ends
     Eigen::VectorXd q = model.default_q(), qd = Eigen::VectorXd::Zero(model.nq()), qdd = qd;
-    const Eigen::Vector2d a = motion(t, 0), b = motion(t, 1), c = motion(t, 2);
+    const Eigen::Vector2d a = arm_motion(t, 0), b = arm_motion(t, 1), c = arm_motion(t, 2);
     q[sh] = a[0], q[el] = a[1], qd[sh] = b[0], qd[el] = b[1], qdd[sh] = c[0], qdd[el] = c[1];
     const Eigen::VectorXd tau = rnea(model, ws, q, qd, qdd, nullptr);
     for (int k = 0; k < 2; ++k) {
@@ -244,15 +246,6 @@ TEST(StaticOptimizationReference, SpeedsFromASpeedsFileOrAStatesFile) {
   const fs::path tmp = test::temp_dir("so_speeds");
   const Model model = read_osim((dir / "arm26.osim").string());
   const int sh = model.coordinate_index("r_shoulder_elev"), el = model.coordinate_index("r_elbow_flex");
-  auto motion = [&](double t, int d) {
-    const double w1 = 2 * M_PI, w2 = 3 * M_PI, a1 = 10 * M_PI / 180, a2 = 30 * M_PI / 180;
-    const double s1 = std::sin(w1 * t), c1 = std::cos(w1 * t), s2 = std::sin(w2 * t), c2 = std::cos(w2 * t);
-    Eigen::Vector2d v;
-    if (d == 0) v << 20 * M_PI / 180 + a1 * s1, 60 * M_PI / 180 + a2 * s2;
-    if (d == 1) v << a1 * w1 * c1, a2 * w2 * c2;
-    if (d == 2) v << -a1 * w1 * w1 * s1, -a2 * w2 * w2 * s2;
-    return v;
-  };
   const int n = 1001;
   Table coords, speeds, states;
   coords.time = speeds.time = states.time = Eigen::VectorXd::LinSpaced(n, 0, 1);
@@ -264,8 +257,8 @@ TEST(StaticOptimizationReference, SpeedsFromASpeedsFileOrAStatesFile) {
   states.data.resize(n, 4);
   for (int i = 0; i < n; ++i) {
     const double t = coords.time[i];
-    coords.data.row(i) = motion(t, 0).transpose();
-    speeds.data.row(i) = 2 * motion(t, 1).transpose();
+    coords.data.row(i) = arm_motion(t, 0).transpose();
+    speeds.data.row(i) = 2 * arm_motion(t, 1).transpose();
     states.data.row(i) << coords.data(i, 0), speeds.data(i, 0), coords.data(i, 1), speeds.data(i, 1);
   }
   coords.name = speeds.name = states.name = "analytic";
@@ -293,7 +286,7 @@ TEST(StaticOptimizationReference, SpeedsFromASpeedsFileOrAStatesFile) {
       const double t = r->time[f];
       if (t < 0.1 || t > 0.9) continue;
       Eigen::VectorXd q = model.default_q(), qd = Eigen::VectorXd::Zero(model.nq()), qdd = qd;
-      const Eigen::Vector2d a = motion(t, 0), b = 2 * motion(t, 1), c = 2 * motion(t, 2);
+      const Eigen::Vector2d a = arm_motion(t, 0), b = 2 * arm_motion(t, 1), c = 2 * arm_motion(t, 2);
       q[sh] = a[0], q[el] = a[1], qd[sh] = b[0], qd[el] = b[1], qdd[sh] = c[0], qdd[el] = c[1];
       const Eigen::VectorXd tau = rnea(model, ws, q, qd, qdd, nullptr);
       for (int k = 0; k < 2; ++k) {
