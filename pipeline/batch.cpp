@@ -23,6 +23,7 @@
 #include "model/error.hpp"
 #include "model/geometry_path.hpp"
 #include "model/kinematics.hpp"
+#include "model/muscle.hpp"
 #include "model/osim_reader.hpp"
 #include "solvers/inverse_dynamics.hpp"
 #include "pipeline/auto_scale.hpp"
@@ -339,6 +340,18 @@ std::string cmc_setup(const Manifest& m, const TrialSpec& t, const Model& model,
     tasks = (dir / "cmc_tasks.xml").string();
     std::ofstream(tasks) << x.str();
   }
+  // CMC's look-ahead window: given, or (0) the muscles' shortest activation time constant, the
+  // time over which an excitation can change a muscle's force (Thelen & Anderson 2006, J Biomech
+  // 39:1107, chose 10 ms so), within 5-50 ms
+  double time_window = P.number("cmc", "time_window_s");
+  if (time_window <= 0) {
+    double tau = std::numeric_limits<double>::infinity();
+    for (const Force& f : model.forces)
+      if (f.enabled && f.category == Force::Category::Muscle) tau = std::min(tau, muscle_model(f).activation_time_constant);
+    time_window = std::clamp(std::isfinite(tau) ? tau : 0.01, 0.005, 0.05);
+    choices.push_back({"cmc.time_window_s", time_window,
+                       std::isfinite(tau) ? "the muscles' shortest activation time constant" : "no muscle: 10 ms"});
+  }
   std::ostringstream x;
   x << "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\">\n<CMCTool name=\"cmc\">\n"
     << "  <model_file>" << abs(model_path) << "</model_file>\n"
@@ -352,7 +365,7 @@ std::string cmc_setup(const Manifest& m, const TrialSpec& t, const Model& model,
     << "  <desired_kinematics_file>" << abs((dir / "ik.mot").string()) << "</desired_kinematics_file>\n"
     << "  <task_set_file>" << abs(tasks) << "</task_set_file>\n"
     << "  <lowpass_cutoff_frequency>" << fmt::format("{}", cutoff_hz) << "</lowpass_cutoff_frequency>\n"
-    << "  <cmc_time_window>" << fmt::format("{}", P.number("cmc", "time_window_s")) << "</cmc_time_window>\n"
+    << "  <cmc_time_window>" << fmt::format("{}", time_window) << "</cmc_time_window>\n"
     << "  <use_fast_optimization_target>" << (P.boolean("cmc", "use_fast_target") ? "true" : "false")
     << "</use_fast_optimization_target>\n"
     << "</CMCTool>\n</OpenSimDocument>\n";

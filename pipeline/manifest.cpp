@@ -379,9 +379,16 @@ class ManifestLoader {
           problems_.push_back(path_ + ": parameters.c3d.rotation: " + e.detail());
         }
       }
-      if (!(ps.number("cmc", "closed_loop_frequency_rad_s") > 0) || !(ps.number("cmc", "time_window_s") > 0) ||
-          !(ps.number("cmc", "time_budget_s") > 0))
-        problems_.push_back(path_ + ": parameters.cmc.closed_loop_frequency_rad_s, time_window_s, time_budget_s: must be positive");
+      if (!(ps.number("cmc", "closed_loop_frequency_rad_s") > 0) || !(ps.number("cmc", "time_budget_s") > 0))
+        problems_.push_back(path_ + ": parameters.cmc.closed_loop_frequency_rad_s, time_budget_s: must be positive");
+      if (!(ps.number("cmc", "time_window_s") >= 0))
+        problems_.push_back(path_ + ": parameters.cmc.time_window_s: must be positive, or 0 for the muscles' activation time");
+      if (!(ps.number("so", "reserve_share_target") > 0 && ps.number("so", "reserve_share_target") < 1))
+        problems_.push_back(path_ + ": parameters.so.reserve_share_target: must lie in (0, 1)");
+      if (!(ps.number("ik", "min_marker_fraction") > 0 && ps.number("ik", "min_marker_fraction") <= 1))
+        problems_.push_back(path_ + ": parameters.ik.min_marker_fraction: must lie in (0, 1]");
+      if (!(ps.number("scale", "min_pair_m") > 0))
+        problems_.push_back(path_ + ": parameters.scale.min_pair_m: must be positive");
       if (!(ps.number("c3d", "force_threshold_n") >= 0))
         problems_.push_back(path_ + ": parameters.c3d.force_threshold_n: must be >= 0");
       if (const std::string c = ps.string("filter", "cutoff"); c != "residual" && c != "fixed")
