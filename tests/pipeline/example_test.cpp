@@ -523,7 +523,7 @@ TEST(Example, RunsWithNoSetupFilesAndScalesNearTheTruth) {
   // are recorded, and the reserves carry little
   EXPECT_EQ(query(db, "SELECT COUNT(*) FROM choice WHERE name LIKE 'so.reserve.%'")[0][0], "32");
   EXPECT_EQ(query(db, "SELECT COUNT(*) FROM choice WHERE name = 'cmc.kp' AND value = 100")[0][0], "8");
-  // CMC's window from the model's muscles (Thelen2003Muscle's default activation time 15 ms)
+  // CMC's window from the model's muscles (their activation time constants are 15 ms)
   EXPECT_EQ(query(db, "SELECT COUNT(*) FROM choice WHERE name = 'cmc.time_window_s' AND value = 0.015")[0][0], "8");
   EXPECT_EQ(query(db, "SELECT COUNT(*) FROM quality WHERE metric = 'so_reserve_share' AND value < 0.02")[0][0], "8");
 }
