@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cctype>
 #include <cstdlib>
 #include <limits>
 
@@ -67,6 +68,17 @@ double property(const Force& f, const std::string& key, double fallback) {
   return v;
 }
 
+bool bool_property(const Force& f, const std::string& key, bool fallback) {
+  const auto it = f.properties.find(key);
+  if (it == f.properties.end()) return fallback;
+  std::string v;
+  for (char c : it->second)
+    if (!std::isspace(static_cast<unsigned char>(c))) v += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (v == "true" || v == "1") return true;
+  if (v == "false" || v == "0") return false;
+  throw InputError("", f.line, f.type + " '" + f.name + "': property " + key + " = '" + it->second + "' is no boolean");
+}
+
 // Simbody's Function::Step: y0 -> y1 between x0 and x1 by 10t³ - 15t⁴ + 6t⁵
 double simbody_step(double y0, double y1, double x0, double x1, double x) {
   if (x <= x0) return y0;
@@ -76,6 +88,110 @@ double simbody_step(double y0, double y1, double x0, double x1, double x) {
 }
 
 }  // namespace
+
+namespace {
+
+// the Bezier parameter u of a segment with x(u) = x: Newton from the chord's estimate, kept
+// inside a bisection bracket (x(u) rises monotonically on a segment)
+double segment_parameter(const std::array<double, 6>& px, double x) {
+  double lo = 0, hi = 1;
+  const double span = px[5] - px[0];
+  double u = span > 0 ? std::clamp((x - px[0]) / span, 0.0, 1.0) : 0.5;
+  for (int k = 0; k < 100; ++k) {
+    const double f = bezier(u, px) - x;
+    if (std::abs(f) <= 1e-15) break;
+    if (f < 0) lo = u;
+    else hi = u;
+    if (hi - lo <= 1e-16) break;
+    const double df = bezier_du(u, px);
+    double next = df != 0 ? u - f / df : 0.5 * (lo + hi);
+    if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+    u = next;
+  }
+  return u;
+}
+
+}  // namespace
+
+void SmoothSegmentedCurve::finalize() {
+  // Bernstein to power basis: c_k = C(5,k) Σ_{i<=k} (−1)^(k−i) C(k,i) p_i
+  static constexpr double C5[6] = {1, 5, 10, 10, 5, 1};
+  static constexpr double C[6][6] = {{1}, {1, 1}, {1, 2, 1}, {1, 3, 3, 1}, {1, 4, 6, 4, 1}, {1, 5, 10, 10, 5, 1}};
+  auto power = [&](const std::array<double, 6>& p) {
+    std::array<double, 6> c{};
+    for (int k = 0; k < 6; ++k) {
+      double sum = 0;
+      for (int i = 0; i <= k; ++i) sum += ((k - i) % 2 ? -1.0 : 1.0) * C[k][i] * p[i];
+      c[k] = C5[k] * sum;
+    }
+    return c;
+  };
+  poly_x.clear();
+  poly_y.clear();
+  u_table.clear();
+  for (std::size_t i = 0; i < ctrl_x.size(); ++i) {
+    poly_x.push_back(power(ctrl_x[i]));
+    poly_y.push_back(power(ctrl_y[i]));
+    std::array<double, 33> t{};
+    const auto& px = ctrl_x[i];
+    for (int k = 0; k <= 32; ++k) t[k] = segment_parameter(px, px[0] + (px[5] - px[0]) * k / 32.0);
+    u_table.push_back(t);
+  }
+}
+
+double SmoothSegmentedCurve::value_slope(double x, double* dydx) const {
+  if (x < x_min) {
+    *dydx = dydx_min;
+    return y_min + dydx_min * (x - x_min);
+  }
+  if (x > x_max) {
+    *dydx = dydx_max;
+    return y_max + dydx_max * (x - x_max);
+  }
+  std::size_t idx = ctrl_x.size() - 1;
+  for (std::size_t i = 0; i < ctrl_x.size(); ++i)
+    if (x >= ctrl_x[i][0] && x < ctrl_x[i][5]) {
+      idx = i;
+      break;
+    }
+  if (poly_x.size() != ctrl_x.size()) {
+    const double u = segment_parameter(ctrl_x[idx], x);
+    const double dxdu = bezier_du(u, ctrl_x[idx]);
+    *dydx = dxdu != 0 ? bezier_du(u, ctrl_y[idx]) / dxdu : 0.0;
+    return bezier(u, ctrl_y[idx]);
+  }
+  const auto& c = poly_x[idx];
+  auto xu = [&](double u, double* d) {
+    *d = c[1] + u * (2 * c[2] + u * (3 * c[3] + u * (4 * c[4] + u * 5 * c[5])));
+    return c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))));
+  };
+  // Newton from the chord's estimate inside a bisection bracket (x(u) rises on a segment)
+  const auto& px = ctrl_x[idx];
+  const double span = px[5] - px[0];
+  double u = 0.5;
+  if (span > 0) {
+    const double pos = std::clamp((x - px[0]) / span, 0.0, 1.0) * 32;
+    const int k = std::min(31, static_cast<int>(pos));
+    const auto& t = u_table[idx];
+    u = t[k] + (pos - k) * (t[k + 1] - t[k]);
+  }
+  double lo = 0, hi = 1, dxdu = 0;
+  for (int k = 0; k < 100; ++k) {
+    const double f = xu(u, &dxdu) - x;
+    if (std::abs(f) <= 1e-15) break;
+    if (f < 0) lo = u;
+    else hi = u;
+    if (hi - lo <= 1e-16) break;
+    double next = dxdu != 0 ? u - f / dxdu : 0.5 * (lo + hi);
+    if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+    u = next;
+  }
+  xu(u, &dxdu);
+  const auto& d = poly_y[idx];
+  const double dy = d[1] + u * (2 * d[2] + u * (3 * d[3] + u * (4 * d[4] + u * 5 * d[5])));
+  *dydx = dxdu != 0 ? dy / dxdu : 0.0;
+  return d[0] + u * (d[1] + u * (d[2] + u * (d[3] + u * (d[4] + u * d[5]))));
+}
 
 double SmoothSegmentedCurve::value(double x) const {
   if (x < x_min) return y_min + dydx_min * (x - x_min);
@@ -135,6 +251,7 @@ SmoothSegmentedCurve make_fiber_active_force_length_curve(double x0, double x1, 
   out.y_max = ylow;
   out.dydx_min = 0;
   out.dydx_max = 0;
+  out.finalize();
   return out;
 }
 
@@ -164,6 +281,78 @@ SmoothSegmentedCurve make_fiber_force_velocity_curve(double fmax_e, double dydx_
   out.y_max = yE;
   out.dydx_min = dydx_c;
   out.dydx_max = dydx_e;
+  out.finalize();
+  return out;
+}
+
+SmoothSegmentedCurve make_fiber_force_velocity_inverse_curve(double fmax_e, double dydx_c, double dydx_near_c,
+                                                             double dydx_iso, double dydx_e, double dydx_near_e,
+                                                             double conc_curviness, double ecc_curviness) {
+  const SmoothSegmentedCurve fv = make_fiber_force_velocity_curve(fmax_e, dydx_c, dydx_near_c, dydx_iso, dydx_e,
+                                                                  dydx_near_e, conc_curviness, ecc_curviness);
+  SmoothSegmentedCurve out;
+  out.ctrl_x = fv.ctrl_y;
+  out.ctrl_y = fv.ctrl_x;
+  out.x_min = 0;
+  out.x_max = fmax_e;
+  out.y_min = -1;
+  out.y_max = 1;
+  out.dydx_min = 1 / dydx_c;
+  out.dydx_max = 1 / dydx_e;
+  out.finalize();
+  return out;
+}
+
+SmoothSegmentedCurve make_fiber_force_length_curve(double e_zero, double e_iso, double k_low, double k_iso,
+                                                   double curviness) {
+  const double c = scale_curviness(curviness);
+  const double x_zero = 1 + e_zero, y_zero = 0;
+  const double x_iso = 1 + e_iso, y_iso = 1;
+  const double dx = std::min(0.1 * (1.0 / k_iso), 0.1 * (x_iso - x_zero));
+  const double x_low = x_zero + dx;
+  const double x_foot = x_zero + 0.5 * (x_low - x_zero), y_foot = 0;
+  const double y_low = y_foot + k_low * (x_low - x_foot);
+  const Corner p[2] = {corner_control_points(x_zero, y_zero, 0, x_low, y_low, k_low, c),
+                       corner_control_points(x_low, y_low, k_low, x_iso, y_iso, k_iso, c)};
+  SmoothSegmentedCurve out;
+  for (const Corner& k : p) {
+    out.ctrl_x.push_back(k.x);
+    out.ctrl_y.push_back(k.y);
+  }
+  out.x_min = x_zero;
+  out.x_max = x_iso;
+  out.y_min = y_zero;
+  out.y_max = y_iso;
+  out.dydx_min = 0;
+  out.dydx_max = k_iso;
+  out.finalize();
+  return out;
+}
+
+SmoothSegmentedCurve make_tendon_force_length_curve(double e_iso, double k_iso, double f_toe, double curviness) {
+  const double c = scale_curviness(curviness);
+  const double x0 = 1.0, y0 = 0, dydx0 = 0;
+  const double x_iso = 1.0 + e_iso, y_iso = 1;
+  const double y_toe = f_toe, x_toe = (y_toe - 1) / k_iso + x_iso;
+  const double x_foot = 1.0 + (x_toe - 1.0) / 10.0, y_foot = 0;
+  const double y_toe_mid = y_toe * 0.5, x_toe_mid = (y_toe_mid - y_iso) / k_iso + x_iso;
+  const double dydx_toe_mid = (y_toe_mid - y_foot) / (x_toe_mid - x_foot);
+  const double x_toe_ctrl = x_foot + 0.5 * (x_toe_mid - x_foot);
+  const double y_toe_ctrl = y_foot + dydx_toe_mid * (x_toe_ctrl - x_foot);
+  const Corner p[2] = {corner_control_points(x0, y0, dydx0, x_toe_ctrl, y_toe_ctrl, dydx_toe_mid, c),
+                       corner_control_points(x_toe_ctrl, y_toe_ctrl, dydx_toe_mid, x_toe, y_toe, k_iso, c)};
+  SmoothSegmentedCurve out;
+  for (const Corner& k : p) {
+    out.ctrl_x.push_back(k.x);
+    out.ctrl_y.push_back(k.y);
+  }
+  out.x_min = x0;
+  out.x_max = x_toe;
+  out.y_min = y0;
+  out.y_max = y_toe;
+  out.dydx_min = dydx0;
+  out.dydx_max = k_iso;
+  out.finalize();
   return out;
 }
 
@@ -209,15 +398,46 @@ MuscleModel muscle_model(const Force& f, MuscleKind kind) {
       m.activation_time_constant = prop("activation_time_constant", 0.01);
       m.deactivation_time_constant = prop("deactivation_time_constant", 0.04);
       const std::string a = "ActiveForceLengthCurve/", v = "ForceVelocityCurve/";
-      m.active_force_length = make_fiber_active_force_length_curve(
-          prop(a + "min_norm_active_fiber_length", 0.47 - 0.0259), prop(a + "transition_norm_fiber_length", 0.73), 1.0,
-          prop(a + "max_norm_active_fiber_length", 1.8123), prop(a + "minimum_value", 0.1),
-          prop(a + "shallow_ascending_slope", 0.8616), 1.0);
-      m.force_velocity = make_fiber_force_velocity_curve(
-          prop(v + "max_eccentric_velocity_force_multiplier", 1.4), prop(v + "concentric_slope_at_vmax", 0.0),
-          prop(v + "concentric_slope_near_vmax", 0.25), prop(v + "isometric_slope", 5.0),
-          prop(v + "eccentric_slope_at_vmax", 0.0), prop(v + "eccentric_slope_near_vmax", 0.15),
-          prop(v + "concentric_curviness", 0.6), prop(v + "eccentric_curviness", 0.9));
+      m.afl_parameters = {prop(a + "min_norm_active_fiber_length", 0.47 - 0.0259),
+                          prop(a + "transition_norm_fiber_length", 0.73),
+                          1.0,
+                          prop(a + "max_norm_active_fiber_length", 1.8123),
+                          prop(a + "minimum_value", 0.1),
+                          prop(a + "shallow_ascending_slope", 0.8616),
+                          1.0};
+      m.fv_parameters = {prop(v + "max_eccentric_velocity_force_multiplier", 1.4),
+                         prop(v + "concentric_slope_at_vmax", 0.0),
+                         prop(v + "concentric_slope_near_vmax", 0.25),
+                         prop(v + "isometric_slope", 5.0),
+                         prop(v + "eccentric_slope_at_vmax", 0.0),
+                         prop(v + "eccentric_slope_near_vmax", 0.15),
+                         prop(v + "concentric_curviness", 0.6),
+                         prop(v + "eccentric_curviness", 0.9)};
+      const auto& A = m.afl_parameters;
+      const auto& V = m.fv_parameters;
+      m.active_force_length = make_fiber_active_force_length_curve(A[0], A[1], A[2], A[3], A[4], A[5], A[6]);
+      m.force_velocity = make_fiber_force_velocity_curve(V[0], V[1], V[2], V[3], V[4], V[5], V[6], V[7]);
+      // the inverse force-velocity curve: end slopes half the near-vmax slopes
+      m.force_velocity_inverse =
+          make_fiber_force_velocity_inverse_curve(V[0], 0.5 * V[2], V[2], V[3], 0.5 * V[5], V[5], V[6], V[7]);
+      // FiberForceLengthCurve: the optional stiffnesses and curviness all given or all fitted
+      const std::string p = "FiberForceLengthCurve/", t = "TendonForceLengthCurve/";
+      const double e0 = prop(p + "strain_at_zero_force", 0.0), e1 = prop(p + "strain_at_one_norm_force", 0.7);
+      const bool fpe_given = same_type && f.properties.count(p + "stiffness_at_low_force") &&
+                             f.properties.count(p + "stiffness_at_one_norm_force") && f.properties.count(p + "curviness");
+      m.fiber_force_length = make_fiber_force_length_curve(
+          e0, e1, fpe_given ? prop(p + "stiffness_at_low_force", 0.2) : 0.2,
+          fpe_given ? prop(p + "stiffness_at_one_norm_force", 2.0 / (e1 - e0)) : 2.0 / (e1 - e0),
+          fpe_given ? prop(p + "curviness", 0.75) : 0.75);
+      const double et = prop(t + "strain_at_one_norm_force", 0.049);
+      const bool fse_given = same_type && f.properties.count(t + "stiffness_at_one_norm_force") &&
+                             f.properties.count(t + "norm_force_at_toe_end") && f.properties.count(t + "curviness");
+      m.tendon_force_length = make_tendon_force_length_curve(
+          et, fse_given ? prop(t + "stiffness_at_one_norm_force", 1.375 / et) : 1.375 / et,
+          fse_given ? prop(t + "norm_force_at_toe_end", 2.0 / 3.0) : 2.0 / 3.0, fse_given ? prop(t + "curviness", 0.5) : 0.5);
+      m.fiber_damping = prop("fiber_damping", 0.1);
+      if (m.fiber_damping < 0.001) m.fiber_damping = 0;
+      m.ignore_tendon_compliance = same_type && bool_property(f, "ignore_tendon_compliance", false);
       break;
     }
     case MuscleKind::DeGrooteFregly2016:
@@ -547,6 +767,240 @@ double thelen_equilibrium_fiber_length(const MuscleModel& m, double lmt, double 
   }
   if (residual) *residual = r;
   return l;
+}
+
+// ---- Millard2012EquilibriumMuscle with an elastic tendon ------------------------------------
+
+MuscleModel millard_finalized(const MuscleModel& in) {
+  if (in.kind != MuscleKind::Millard2012) return in;
+  MuscleModel m = in;
+  auto A = m.afl_parameters;
+  auto V = m.fv_parameters;  // fmax_e, dydx_c, dydx_near_c, dydx_iso, dydx_e, dydx_near_e, curvinesses
+  if (!m.ignore_tendon_compliance && !m.uses_fiber_damping()) {
+    // the classic Hill model with an elastic tendon: keep it away from its singularities
+    A[4] = std::max(A[4], 0.1);
+    V[1] = std::max(V[1], 0.5 * V[2]);
+    V[4] = std::max(V[4], 0.5 * V[5]);
+  } else {
+    m.minimum_activation = std::clamp(m.minimum_activation, 0.0, 1.0);
+    A[4] = std::min(A[4], 0.0);
+    V[1] = std::min(V[1], 0.0);
+    V[4] = std::min(V[4], 0.0);
+  }
+  m.active_force_length = make_fiber_active_force_length_curve(A[0], A[1], A[2], A[3], A[4], A[5], A[6]);
+  m.force_velocity = make_fiber_force_velocity_curve(V[0], V[1], V[2], V[3], V[4], V[5], V[6], V[7]);
+  return m;
+}
+
+namespace {
+
+// MuscleFixedWidthPennationModel::calcFiberLength(l_MT, l_T)
+double fixed_width_fiber_length(const MuscleModel& m, double mt_length, double tendon_length) {
+  const double along = mt_length - tendon_length;
+  if (along >= m.minimum_fiber_length_along_tendon)
+    return std::sqrt(m.parallelogram_height * m.parallelogram_height + along * along);
+  return m.minimum_fiber_length;
+}
+
+// calc_DPennationAngle_DfiberLength
+double dpennation_dlength(const MuscleModel& m, double l) {
+  const double h = m.parallelogram_height;
+  if (h <= 0 || l <= h) return 0;
+  const double r = h / l;
+  return (-r / l) / std::sqrt(1.0 - r * r);
+}
+
+// calcDampedNormFiberVelocity: v with F_iso (a f_AL f_V(v) + f_PE + β v) cos α = F_iso f_SE
+double damped_norm_fiber_velocity(const MuscleModel& m, double a, double fal, double fpe, double fse, double cosphi,
+                                  double* fv_out, const double* guess) {
+  const double fiso = m.max_isometric_force, beta = m.fiber_damping;
+  const double tol = std::max(1e-10 * fiso, kSignificantReal * 100);
+  auto error = [&](double v, double* fv, double* derr) {
+    double dfv = 0;
+    *fv = m.force_velocity.value_slope(v, &dfv);
+    if (derr) *derr = fiso * (a * fal * dfv + beta) * cosphi;
+    return fiso * (a * fal * (*fv) + fpe + beta * v) * cosphi - fse * fiso;
+  };
+  double v = 0;
+  if (guess && std::isfinite(*guess)) {
+    v = std::clamp(*guess, -1.0, 1.0);
+  } else {
+    const double fv0 = (fse / std::max(cosphi, 0.01) - fpe) / (std::max(a, 0.01) * std::max(fal, 0.01));
+    double dinv = 0;
+    v = std::clamp(m.force_velocity_inverse.value_slope(fv0, &dinv), -1.0, 1.0);
+  }
+  double fv = 1, d = 0;
+  for (int iter = 0; iter < 20; ++iter) {
+    const double err = error(v, &fv, &d);
+    if (std::abs(err) <= tol) {
+      *fv_out = fv;
+      return v;
+    }
+    if (std::abs(d) <= kSignificantReal) break;
+    v -= err / d;
+  }
+  // Newton did not converge (OpenSim throws here): the error rises with v without bound
+  // (f_V non-decreasing, β > 0), so bisect a bracket
+  double lo = -1, hi = 1;
+  while (error(lo, &fv, nullptr) > 0) lo = 2 * lo - 1;
+  while (error(hi, &fv, nullptr) < 0) hi = 2 * hi + 1;
+  for (int k = 0; k < 200 && hi - lo > 1e-14; ++k) {
+    const double mid = 0.5 * (lo + hi);
+    if (error(mid, &fv, nullptr) < 0) lo = mid;
+    else hi = mid;
+  }
+  v = 0.5 * (lo + hi);
+  error(v, &fv, nullptr);
+  *fv_out = fv;
+  return v;
+}
+
+}  // namespace
+
+ElasticTendonFiber millard_elastic_tendon_fiber(const MuscleModel& m, double lmt, double vmt, double activation,
+                                                double lce_state, double* velocity_guess) {
+  ElasticTendonFiber r;
+  const double a = std::clamp(activation, m.minimum_activation, 1.0);
+  const double lopt = m.optimal_fiber_length, fiso = m.max_isometric_force, tsl = m.tendon_slack_length;
+  const double vscale = lopt * m.max_contraction_velocity;
+  const double lmin = m.muscle_minimum_fiber_length;
+  r.fiber_length = m.ignore_tendon_compliance ? std::max(lmin, fixed_width_fiber_length(m, lmt, tsl))
+                                              : std::max(lmin, lce_state);
+  r.pennation = pennation_angle(m, r.fiber_length);
+  const double cosphi = std::cos(r.pennation);
+  r.tendon_length = lmt - r.fiber_length * cosphi;
+  r.norm_fiber_length = r.fiber_length / lopt;
+  r.norm_tendon_length = r.tendon_length / tsl;
+  double slope = 0;  // (unused) value_slope is the faster evaluation
+  r.active_force_length = m.active_force_length.value_slope(r.norm_fiber_length, &slope);
+  r.passive_force_length = m.fiber_force_length.value_slope(r.norm_fiber_length, &slope);
+  if (m.ignore_tendon_compliance) {
+    if (r.tendon_length < tsl - kSignificantReal) {
+      r.norm_fiber_velocity = 0;
+      r.force_velocity = 1;
+    } else {
+      r.fiber_velocity = vmt * cosphi;
+      r.norm_fiber_velocity = r.fiber_velocity / vscale;
+      r.force_velocity = m.force_velocity.value_slope(r.norm_fiber_velocity, &slope);
+    }
+  } else {
+    r.tendon_force_multiplier = m.tendon_force_length.value_slope(r.norm_tendon_length, &slope);
+    if (m.uses_fiber_damping()) {
+      r.norm_fiber_velocity = damped_norm_fiber_velocity(m, a, r.active_force_length, r.passive_force_length,
+                                                         r.tendon_force_multiplier, cosphi, &r.force_velocity,
+                                                         velocity_guess);
+      if (velocity_guess) *velocity_guess = r.norm_fiber_velocity;
+    } else {
+      r.force_velocity = (r.tendon_force_multiplier / cosphi - r.passive_force_length) / (a * r.active_force_length);
+      r.norm_fiber_velocity = m.force_velocity_inverse.value_slope(r.force_velocity, &slope);
+    }
+  }
+  r.fiber_velocity = r.norm_fiber_velocity * vscale;
+  // isFiberStateClamped (the length already clamped, so only the first condition can hold)
+  if (r.fiber_length <= lmin && r.norm_fiber_velocity <= 0) {
+    r.clamped = true;
+    r.fiber_velocity = r.norm_fiber_velocity = 0;
+    r.force_velocity = 1;
+  }
+  if (m.ignore_tendon_compliance) {
+    double fm = 0;
+    if (!r.clamped)
+      fm = fiso * (a * r.active_force_length * r.force_velocity + r.passive_force_length +
+                   m.fiber_damping * r.norm_fiber_velocity);
+    fm = std::max(0.0, fm);
+    r.tendon_force = fm * cosphi;
+    r.tendon_force_multiplier = r.tendon_force / fiso;
+  } else {
+    r.tendon_force = r.tendon_force_multiplier * fiso;
+  }
+  return r;
+}
+
+double millard_equilibrium_fiber_length(const MuscleModel& m, double ml, double activation, double* residual) {
+  const double tsl = m.tendon_slack_length, lopt = m.optimal_fiber_length, fiso = m.max_isometric_force;
+  const double lmin = m.muscle_minimum_fiber_length;
+  if (m.ignore_tendon_compliance) {
+    if (residual) *residual = 0;
+    return std::max(lmin, fixed_width_fiber_length(m, ml, tsl));
+  }
+  const double a = std::clamp(activation, m.minimum_activation, 1.0);
+  const double tol = std::max(1e-8 * fiso, kSignificantReal * 10);
+  const double sqrt_eps = std::sqrt(std::numeric_limits<double>::epsilon());
+  double lce = std::max(lmin, fixed_width_fiber_length(m, ml, tsl * 1.01));
+  double phi = 0, cosphi = 1, sinphi = 0, lceN = 0, tlN = 0, fal = 0, fpe = 0, fse = 0, dfal = 0, dfpe = 0, dfse = 0;
+  double Fm = 0, ferr = 0, dferr = 0;
+  auto update = [&] {
+    phi = pennation_angle(m, lce);
+    cosphi = std::cos(phi);
+    sinphi = std::sin(phi);
+    lceN = lce / lopt;
+    tlN = (ml - lce * cosphi) / tsl;
+    fal = m.active_force_length.value_slope(lceN, &dfal);
+    fpe = m.fiber_force_length.value_slope(lceN, &dfpe);
+    fse = m.tendon_force_length.value_slope(tlN, &dfse);
+    Fm = fiso * (a * fal + fpe);  // f_V = 1, v = 0
+    ferr = Fm * cosphi - fse * fiso;
+  };
+  auto partials = [&] {
+    const double dphi = dpennation_dlength(m, lce);
+    const double dFm = fiso * (a * dfal + dfpe) / lopt;
+    const double dFmAT = dFm * cosphi + Fm * (-sinphi * dphi);
+    const double dFt = dfse * fiso / tsl * (lce * sinphi * dphi - cosphi);
+    dferr = dFmAT - dFt;
+  };
+  update();
+  partials();
+  double ferr_prev = ferr, lce_prev = lce;
+  for (int iter = 0; std::abs(ferr) > tol && iter < 200; ++iter) {
+    double h = 1.0;
+    while (std::abs(ferr) >= std::abs(ferr_prev)) {
+      const double delta = -h * ferr_prev / dferr;
+      if (std::abs(delta) > kSignificantReal) {
+        lce = lce_prev + delta;
+      } else {
+        lce = lce_prev - (delta > 0 ? 1.0 : delta < 0 ? -1.0 : 0.0) * sqrt_eps;
+        h = 0;
+      }
+      if (lce < lmin) lce = lmin;
+      update();
+      if (h <= sqrt_eps) break;
+      h *= 0.5;
+    }
+    ferr_prev = ferr;
+    lce_prev = lce;
+    partials();
+  }
+  if (residual) *residual = ferr / fiso;
+  if (std::abs(ferr) < tol) return std::max(lmin, lce);
+  if (lce <= lmin) return lmin;
+  // Newton stalled (OpenSim throws): bisect the force imbalance between the minimum length
+  // and the length of a slack tendon
+  auto imbalance = [&](double l) {
+    lce = l;
+    update();
+    return ferr;
+  };
+  double lo = lmin, hi = std::max(lmin, fixed_width_fiber_length(m, ml, tsl));
+  if (imbalance(lo) >= 0 || hi <= lo) return lo;
+  for (int k = 0; k < 200 && hi - lo > 1e-15 * std::max(1.0, hi); ++k) {
+    const double mid = 0.5 * (lo + hi);
+    if (imbalance(mid) < 0) lo = mid;
+    else hi = mid;
+  }
+  if (residual) *residual = imbalance(0.5 * (lo + hi)) / fiso;
+  return 0.5 * (lo + hi);
+}
+
+ElasticTendonFiber elastic_tendon_fiber(const MuscleModel& m, double lmt, double vmt, double activation,
+                                        double fiber_length, double* velocity_guess) {
+  if (m.kind == MuscleKind::Millard2012)
+    return millard_elastic_tendon_fiber(m, lmt, vmt, activation, fiber_length, velocity_guess);
+  return thelen_elastic_tendon_fiber(m, lmt, activation, fiber_length);
+}
+
+double equilibrium_fiber_length(const MuscleModel& m, double lmt, double activation) {
+  if (m.kind == MuscleKind::Millard2012) return millard_equilibrium_fiber_length(m, lmt, activation);
+  return thelen_equilibrium_fiber_length(m, lmt, activation);
 }
 
 }  // namespace cohort

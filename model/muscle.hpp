@@ -17,6 +17,12 @@
 // - Schutte1993 / Delp1990 and the *_Deprecated types are read as Thelen2003Muscle (the reader
 //   warns).
 //
+// With an elastic tendon (computed muscle control, forward simulation): Thelen2003Muscle's and
+// Millard2012EquilibriumMuscle's activation and fiber-length state (below); the Millard curves
+// add FiberForceLengthCurve, TendonForceLengthCurve and ForceVelocityInverseCurve
+// (SmoothSegmentedFunctionFactory's createFiberForceLengthCurve, createTendonForceLengthCurve,
+// createFiberForceVelocityInverseCurve, with the classes' fitted defaults).
+//
 // Static optimization uses a muscle's rigid-tendon active force along the tendon at full
 // activation (calcInextensibleTendonActiveFiberForce(s, 1)); with use_muscle_physiology false it
 // uses the maximum isometric force instead.
@@ -39,6 +45,14 @@ struct SmoothSegmentedCurve {
   std::vector<std::array<double, 6>> ctrl_x, ctrl_y;  ///< per segment
   double x_min = 0, x_max = 0, y_min = 0, y_max = 0, dydx_min = 0, dydx_max = 0;
   double value(double x) const;
+  /// The value and dy/dx at x (the same curve as value(), by Newton's method on the segments'
+  /// power-basis polynomials once finalize() has made them).
+  double value_slope(double x, double* dydx) const;
+  /// The segments in the power basis (x(u) = Σ c_k u^k, likewise y), for value_slope.
+  std::vector<std::array<double, 6>> poly_x, poly_y;
+  /// Per segment: u at 33 evenly spaced x (the start of value_slope's Newton iteration).
+  std::vector<std::array<double, 33>> u_table;
+  void finalize();
 };
 
 /// SmoothSegmentedFunctionFactory::createFiberActiveForceLengthCurve.
@@ -48,6 +62,18 @@ SmoothSegmentedCurve make_fiber_active_force_length_curve(double x0, double x1, 
 SmoothSegmentedCurve make_fiber_force_velocity_curve(double fmax_e, double dydx_c, double dydx_near_c,
                                                      double dydx_iso, double dydx_e, double dydx_near_e,
                                                      double conc_curviness, double ecc_curviness);
+/// SmoothSegmentedFunctionFactory::createFiberForceVelocityInverseCurve: the force-velocity
+/// curve's control points with x and y exchanged (domain: force multiplier 0 to fmax_e).
+SmoothSegmentedCurve make_fiber_force_velocity_inverse_curve(double fmax_e, double dydx_c, double dydx_near_c,
+                                                             double dydx_iso, double dydx_e, double dydx_near_e,
+                                                             double conc_curviness, double ecc_curviness);
+/// SmoothSegmentedFunctionFactory::createFiberForceLengthCurve (passive fiber force: 0 at
+/// 1 + e_zero, 1 at 1 + e_iso with slope k_iso, linear beyond).
+SmoothSegmentedCurve make_fiber_force_length_curve(double e_zero, double e_iso, double k_low, double k_iso,
+                                                   double curviness);
+/// SmoothSegmentedFunctionFactory::createTendonForceLengthCurve (0 at slack length, the toe up
+/// to f_toe, then linear with slope k_iso through 1 at 1 + e_iso).
+SmoothSegmentedCurve make_tendon_force_length_curve(double e_iso, double k_iso, double f_toe, double curviness);
 
 enum class MuscleKind { Thelen2003, Millard2012, DeGrooteFregly2016 };
 
@@ -69,6 +95,19 @@ struct MuscleModel {
   double activation_time_constant = 0.015, deactivation_time_constant = 0.050;
   // Millard2012EquilibriumMuscle
   SmoothSegmentedCurve active_force_length, force_velocity;
+  // Millard2012EquilibriumMuscle with an elastic tendon (CMC, forward simulation): the passive
+  // fiber and tendon curves, the inverse force-velocity curve (end slopes half the near-vmax
+  // slopes, as extendFinalizeFromProperties builds it), fiber_damping (default 0.1; below
+  // 0.001 the undamped model) and ignore_tendon_compliance (default false)
+  SmoothSegmentedCurve fiber_force_length, tendon_force_length, force_velocity_inverse;
+  double fiber_damping = 0.1;
+  bool ignore_tendon_compliance = false;
+  /// The Millard curve parameters as read: active force-length (x0, x1, x2, x3, ylow, dydx,
+  /// curviness), force-velocity (fmax_e, dydx_c, dydx_near_c, dydx_iso, dydx_e, dydx_near_e,
+  /// conc_curviness, ecc_curviness).
+  std::array<double, 7> afl_parameters{};
+  std::array<double, 8> fv_parameters{};
+  bool uses_fiber_damping() const { return fiber_damping >= 0.001; }
 };
 
 /// Builds the model of a muscle Force. `as` forces a kind (OpenSim's testStaticOptimization
@@ -76,6 +115,14 @@ struct MuscleModel {
 /// stay, the rest take Millard's defaults). Throws InputError on a property that does not parse.
 MuscleModel muscle_model(const Force& force);
 MuscleModel muscle_model(const Force& force, MuscleKind as);
+
+/// The curve adjustments of Millard2012EquilibriumMuscle::extendFinalizeFromProperties for a
+/// muscle with an elastic tendon or damping: damped model (fiber_damping >= 0.001): active
+/// force-length minimum_value 0, force-velocity end slopes 0; undamped elastic model: minimum
+/// value at least 0.1, end slopes at least half the near-vmax slopes. OpenSim applies them to
+/// every use of the muscle; cohort's static optimization does not (its results stay those of
+/// the curves as read), CMC does. Millard muscles only (others returned unchanged).
+MuscleModel millard_finalized(const MuscleModel& m);
 
 /// Rigid-tendon fiber kinematics and force at activation `a` from the musculotendon length
 /// (m) and lengthening speed (m/s).
@@ -165,5 +212,43 @@ ElasticTendonFiber thelen_elastic_tendon_fiber(const MuscleModel& m, double mt_l
 /// minimum fiber length when even that leaves the tendon in tension beyond the fiber's force.
 double thelen_equilibrium_fiber_length(const MuscleModel& m, double mt_length, double activation,
                                        double* residual = nullptr);
+
+// ---------------------------------------------------------------------------------------------
+// Millard2012EquilibriumMuscle with an elastic tendon (Millard2012EquilibriumMuscle.cpp)
+//
+// State: activation a and fiber length l (m), clamped below at the muscle's minimum fiber length
+// max(min active length l_opt x0, the pennation model's minimum).
+//   calcMuscleLengthInfo: α(l) fixed-width, l_T = l_MT − l cos α, f_AL(l̃), f_PE(l̃);
+//   calcFiberVelocityInfo: f_SE(l̃_T); with damping β the normalized fiber velocity v solves
+//     F_iso (a f_AL f_V(v) + f_PE + β v) cos α = F_iso f_SE (calcDampedNormFiberVelocity: Newton
+//     from the inverse curve's estimate clamped to [−1, 1], tolerance 1e-10 F_iso, 20 iterations;
+//     here bisection takes over where Newton does not converge, where OpenSim throws);
+//     undamped: f_V = (f_SE / cos α − f_PE) / (a f_AL), v = f_V⁻¹ (the inverse curve);
+//   the fiber state clamped (isFiberStateClamped) at the minimum length when v ≤ 0: l̇ = 0, f_V 1;
+//   the actuation is the tendon force F_iso f_SE.
+// ignore_tendon_compliance: the rigid tendon (fiber from the path, v from the path speed,
+// tendon force = fiber force along the tendon, not below 0).
+
+/// One elastic-tendon Millard muscle at musculotendon length `mt_length` (m) and lengthening
+/// speed `mt_speed` (m/s; used by the rigid tendon only) with activation and fiber length state.
+/// `velocity_guess` (optional, in and out): the damped Newton starts from it (a previous
+/// evaluation's normalized fiber velocity) instead of the inverse curve's estimate, and
+/// returns the new one.
+ElasticTendonFiber millard_elastic_tendon_fiber(const MuscleModel& m, double mt_length, double mt_speed,
+                                                double activation, double fiber_length,
+                                                double* velocity_guess = nullptr);
+
+/// The static fiber-tendon equilibrium of Millard2012EquilibriumMuscle::computeFiberEquilibrium
+/// (estimateMuscleFiberState with solveForVelocity false: f_V = 1, v = 0): Newton on
+/// F_iso (a f_AL + f_PE) cos α − F_iso f_SE from l_T = 1.01 l_Ts with step halving, tolerance
+/// max(1e-8 F_iso, 10 SignificantReal), 200 iterations; at the minimum fiber length when the
+/// solution lies below it. The rigid tendon: the path's fiber length.
+double millard_equilibrium_fiber_length(const MuscleModel& m, double mt_length, double activation,
+                                        double* residual = nullptr);
+
+/// Either muscle kind with an elastic tendon: Thelen2003 or Millard2012.
+ElasticTendonFiber elastic_tendon_fiber(const MuscleModel& m, double mt_length, double mt_speed, double activation,
+                                        double fiber_length, double* velocity_guess = nullptr);
+double equilibrium_fiber_length(const MuscleModel& m, double mt_length, double activation);
 
 }  // namespace cohort

@@ -220,7 +220,25 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   const int nq = model.nq();
 
   // desired kinematics: pad(60), lowpassFIR(50, cutoff), complete to every coordinate
-  const Table file = read_sto(s.desired_kinematics_file);
+  Table file = read_sto(s.desired_kinematics_file);
+  // Storage::append on reading: a row with the time of the previous one replaces it
+  if (file.rows() >= 2) {
+    Eigen::Index kept = 0;
+    for (Eigen::Index i = 1; i < file.rows(); ++i) {
+      if (file.time[i] == file.time[kept]) {
+        file.data.row(kept) = file.data.row(i);
+      } else if (++kept != i) {
+        file.time[kept] = file.time[i];
+        file.data.row(kept) = file.data.row(i);
+      }
+    }
+    if (kept + 1 < file.rows()) {
+      ctx.warn(fmt::format("{}: {} row(s) repeat the previous row's time; the later row is kept",
+                           s.desired_kinematics_file, file.rows() - (kept + 1)));
+      file.time.conservativeResize(kept + 1);
+      file.data.conservativeResize(kept + 1, Eigen::NoChange);
+    }
+  }
   if (file.rows() < 2) throw InputError(s.desired_kinematics_file, 0, "the desired kinematics have fewer than 2 rows");
   if (s.initial_time < file.time[0]) {
     ctx.warn(fmt::format("initial_time {} precedes the desired kinematics; {} is used", s.initial_time, file.time[0]));

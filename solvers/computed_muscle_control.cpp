@@ -21,6 +21,7 @@
 #include "model/error.hpp"
 #include "model/geometry_path.hpp"
 #include "model/kinematics.hpp"
+#include "model/passive_forces.hpp"
 #include "solvers/ipopt_library.hpp"
 #include "solvers/static_optimization.hpp"
 
@@ -46,11 +47,23 @@ double MuscleWindow::length(double t) const {
   return (2 * s3 - 3 * s2 + 1) * l0 + (s3 - 2 * s2 + s) * h * v0 + (-2 * s3 + 3 * s2) * l1 + (s3 - s2) * h * v1;
 }
 
+double MuscleWindow::speed(double t) const {
+  const double h = t1 - t0;
+  if (!(h > 0)) return v0;
+  const double s = (t - t0) / h, s2 = s * s;
+  return ((6 * s2 - 6 * s) * l0 + (-6 * s2 + 6 * s) * l1) / h + (3 * s2 - 4 * s + 1) * v0 + (3 * s2 - 2 * s) * v1;
+}
+
 namespace {
 
-inline void muscle_rhs(const MuscleModel& m, double lmt, double u, const double y[2], double dy[2]) {
+inline void muscle_rhs(const MuscleModel& m, const MuscleWindow& w, double t, double u, const double y[2],
+                       double dy[2], double* v_guess) {
   dy[0] = activation_rate(m, u, y[0]);
-  dy[1] = thelen_elastic_tendon_fiber(m, lmt, y[0], y[1]).fiber_velocity;
+  if (m.kind == MuscleKind::Millard2012 && m.ignore_tendon_compliance) {
+    dy[1] = 0;  // no fiber-length state
+    return;
+  }
+  dy[1] = elastic_tendon_fiber(m, w.length(t), 0.0, y[0], y[1], v_guess).fiber_velocity;
 }
 
 }  // namespace
@@ -64,17 +77,19 @@ double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double 
   double h = std::min(max_step, tend - t);
   int steps = 0;
   double k1[2], k2[2], k3[2], k4[2], k5[2], yt[2];
+  // the damped Millard fiber velocity's Newton starts from the previous stage's solution
+  double v_guess = std::numeric_limits<double>::quiet_NaN();
   while (t < tend - 1e-14 * std::max(1.0, std::abs(tend)) && steps < 100000) {
     if (t + h > tend) h = tend - t;
-    muscle_rhs(m, w.length(t), u, y, k1);
+    muscle_rhs(m, w, t, u, y, k1, &v_guess);
     for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 3 * k1[i];
-    muscle_rhs(m, w.length(t + h / 3), u, yt, k2);
+    muscle_rhs(m, w, t + h / 3, u, yt, k2, &v_guess);
     for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 6 * (k1[i] + k2[i]);
-    muscle_rhs(m, w.length(t + h / 3), u, yt, k3);
+    muscle_rhs(m, w, t + h / 3, u, yt, k3, &v_guess);
     for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 8 * (k1[i] + 3 * k3[i]);
-    muscle_rhs(m, w.length(t + h / 2), u, yt, k4);
+    muscle_rhs(m, w, t + h / 2, u, yt, k4, &v_guess);
     for (int i = 0; i < 2; ++i) yt[i] = y[i] + h / 2 * (k1[i] - 3 * k3[i] + 4 * k4[i]);
-    muscle_rhs(m, w.length(t + h), u, yt, k5);
+    muscle_rhs(m, w, t + h, u, yt, k5, &v_guess);
     double err = 0;
     double ynew[2];
     for (int i = 0; i < 2; ++i) {
@@ -93,7 +108,7 @@ double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double 
     h = std::min(max_step, h * std::clamp(grow, 0.1, 5.0));
   }
   if (steps_out) *steps_out += steps;
-  return thelen_elastic_tendon_fiber(m, w.length(tend), y[0], y[1]).tendon_force;
+  return elastic_tendon_fiber(m, w.length(tend), w.speed(tend), y[0], y[1]).tendon_force;
 }
 
 double brent_root(const std::function<double(double)>& f, double ax, double bx, double tol, int* evaluations) {
@@ -307,6 +322,57 @@ Eigen::VectorXd box_qp(const Eigen::MatrixXd& H, const Eigen::VectorXd& g, const
   return x;
 }
 
+// The fast target's exact QP  min xᵀx  s.t.  A x = b,  l <= x <= u  by Newton's method on its
+// concave dual g(λ) (x(λ) = clamp(Aᵀλ / 2, l, u), ∇g = b − A x(λ), Hessian −½ A_F A_Fᵀ over the
+// free variables) with an exact line search on the directional derivative dᵀ(b − A x(λ + α d)),
+// which is monotone in α and free of the cancellation a comparison of dual values suffers when
+// the columns of A differ by orders of magnitude (reserves of 1 N·m per unit beside muscles of
+// kilonewtons). Returns false when the residual does not fall below `tol`.
+bool dual_newton_qp(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Eigen::VectorXd& lo,
+                    const Eigen::VectorXd& hi, double tol, Eigen::VectorXd& x) {
+  const Eigen::Index n = A.cols(), m = A.rows();
+  Eigen::VectorXd lambda = Eigen::VectorXd::Zero(m);
+  auto primal = [&](const Eigen::VectorXd& lam, Eigen::VectorXd& xo) {
+    xo = (0.5 * (A.transpose() * lam)).cwiseMax(lo).cwiseMin(hi);
+  };
+  x.resize(n);
+  primal(lambda, x);
+  Eigen::VectorXd grad = b - A * x, xt(n);
+  for (int it = 0; it < 200; ++it) {
+    if (grad.lpNorm<Eigen::Infinity>() <= 1e-3 * tol) return true;
+    const Eigen::VectorXd s = 0.5 * (A.transpose() * lambda);
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(m, m);
+    for (Eigen::Index j = 0; j < n; ++j)
+      if (s[j] > lo[j] && s[j] < hi[j]) H.noalias() += 0.5 * A.col(j) * A.col(j).transpose();
+    const double eps = 1e-14 * std::max(H.trace(), 1e-300);
+    H.diagonal().array() += eps;
+    Eigen::VectorXd d = H.ldlt().solve(grad);
+    if (!d.allFinite() || d.dot(grad) <= 0) d = grad;  // steepest ascent
+    auto slope = [&](double alpha) {
+      primal(lambda + alpha * d, xt);
+      return d.dot(b - A * xt);
+    };
+    double alpha = 1;
+    if (slope(1.0) < 0) {
+      // the maximum along d lies in (0, 1): bisection on the slope's sign
+      double a0 = 0, a1 = 1;
+      for (int k = 0; k < 60; ++k) {
+        const double mid = 0.5 * (a0 + a1);
+        if (slope(mid) >= 0) a0 = mid;
+        else a1 = mid;
+      }
+      alpha = a0 > 0 ? a0 : a1 * 1e-3;
+    } else {
+      // beyond the Newton step the dual still rises: extend while it does
+      while (alpha < 1e6 && slope(2 * alpha) >= 0) alpha *= 2;
+    }
+    lambda += alpha * d;
+    primal(lambda, x);
+    grad = b - A * x;
+  }
+  return grad.lpNorm<Eigen::Infinity>() <= tol;
+}
+
 // ---- ActuatorForceTargetFast as OpenSim solves it ---------------------------------------------
 //
 // Ipopt on the forces f: objective Σ f_j² / F_j² (its gradient plus the state tasks' term),
@@ -405,12 +471,13 @@ struct Runner {
     for (int j = 0; j < na; ++j)
       if (so.is_muscle[j]) {
         const Force& f = model.forces[so.actuators[j]];
-        if (so.muscles[j].kind != MuscleKind::Thelen2003)
+        if (so.muscles[j].kind == MuscleKind::DeGrooteFregly2016)
           throw InputError(model.file, f.line,
-                           f.type + " '" + f.name + "': CMC models Thelen2003Muscle (elastic tendon) only so far");
+                           f.type + " '" + f.name +
+                               "': CMC models Thelen2003Muscle and Millard2012EquilibriumMuscle only so far");
         muscle_of_actuator[j] = nm++;
         actuator_of_muscle.push_back(j);
-        mm.push_back(so.muscles[j]);
+        mm.push_back(millard_finalized(so.muscles[j]));
       }
     xmin_default.resize(na);
     xmax_default.resize(na);
@@ -502,6 +569,8 @@ struct Runner {
   }
 
   int ny() const { return 2 * nq + 2 * nm; }
+  // a Millard muscle with ignore_tendon_compliance: its fiber-length slot is no state
+  bool rigid_tendon(int k) const { return mm[k].kind == MuscleKind::Millard2012 && mm[k].ignore_tendon_compliance; }
 
   void desired(double t, Eigen::VectorXd& q, Eigen::VectorXd& u) const {
     q.resize(nq);
@@ -653,10 +722,8 @@ struct Runner {
       for (int r = 0; r < nf; ++r) G(r, j) = col[so.free_coordinates[r]];
     }
     Eigen::VectorXd tau_passive = Eigen::VectorXd::Zero(nq);
-    for (int p : so.passive) {
-      const Force& f = model.forces[p];
-      tau_passive[f.coordinate] += coordinate_limit_force(model, f, W.q1[f.coordinate], W.u1[f.coordinate]);
-    }
+    // (ws holds the poses and ground subspaces of q1, from above)
+    for (int p : so.passive) add_passive_generalized_force(model, ws, model.forces[p], W.q1, W.u1, tau_passive);
     std::vector<Vec6>* fe = nullptr;
     if (P.loads) {
       for (auto& v : fext) v.setZero();
@@ -720,6 +787,25 @@ struct Runner {
       const double tol = 1e-6 * std::max(1.0, b.lpNorm<Eigen::Infinity>());
       StaticOptimizationFrameResult r = solve_static_optimization_qp(qp, tol, 500);
       xs = r.x + shift;
+      if (!r.ok()) {
+        // the damped dual Newton stalls on badly scaled windows (the gait models' reserves):
+        // the exact line search's Newton then
+        Eigen::VectorXd xq;
+        if (dual_newton_qp(qp.A, qp.b, qp.lower, qp.upper, tol, xq)) {
+          xs = xq + shift;
+          r.status = StaticOptimizationFrameResult::Status::Success;
+        }
+      }
+      if (!r.ok() && O.fast_solver == CmcOptions::FastSolver::ExactQP) {
+        // and should that fail too, OpenSim's own solver
+        Eigen::VectorXd w(nt), linear(na), f;
+        for (int k = 0; k < nt; ++k) w[k] = P.joint_tasks[k].weight;
+        for (int j = 0; j < na; ++j) linear[j] = -2 * shift[j] / F[j];
+        if (solve_fast_ipopt(A, b, w, F, lo, hi, linear, f)) {
+          xs = f.cwiseQuotient(F);
+          r.status = StaticOptimizationFrameResult::Status::Success;
+        }
+      }
       if (!r.ok()) {
         feasible = false;
         why = "the desired accelerations are out of reach within the force bounds (" + r.message + ")";
@@ -814,6 +900,7 @@ struct Runner {
   }
 
   Eigen::VectorXd tau_, h_, qdd_f_, rf_;
+  std::vector<double> v_guess_sim;  // per muscle: the last damped fiber velocity (Newton's start)
   void rhs(double t, const Eigen::VectorXd& y, Eigen::VectorXd& ydot, Eigen::VectorXd* actuation = nullptr) {
     const Eigen::VectorXd q = y.head(nq), u = y.segment(nq, nq);
     ydot.resize(ny());
@@ -825,19 +912,23 @@ struct Runner {
       const double xj = control_at(j, t);
       if (k >= 0) {
         const double a = y[2 * nq + 2 * k], l = y[2 * nq + 2 * k + 1];
-        const ElasticTendonFiber fib = thelen_elastic_tendon_fiber(mm[k], qc.L[k], a, l);
+        const double v = mm[k].ignore_tendon_compliance ? qc.dL.col(k).dot(u) : 0.0;
+        if (static_cast<int>(v_guess_sim.size()) != nm) v_guess_sim.assign(nm, std::numeric_limits<double>::quiet_NaN());
+        const ElasticTendonFiber fib = elastic_tendon_fiber(mm[k], qc.L[k], v, a, l, &v_guess_sim[k]);
         tau_ -= fib.tendon_force * qc.dL.col(k);
         ydot[2 * nq + 2 * k] = activation_rate(mm[k], xj, a);
-        ydot[2 * nq + 2 * k + 1] = fib.fiber_velocity;
+        ydot[2 * nq + 2 * k + 1] = rigid_tendon(k) ? 0.0 : fib.fiber_velocity;
         if (actuation) (*actuation)[j] = fib.tendon_force;
       } else {
         tau_ += xj * qc.unit.col(j);
         if (actuation) (*actuation)[j] = xj * model.forces[so.actuators[j]].optimal_force;
       }
     }
-    for (int p : so.passive) {
-      const Force& f = model.forces[p];
-      tau_[f.coordinate] += coordinate_limit_force(model, f, q[f.coordinate], u[f.coordinate]);
+    if (!so.passive.empty()) {
+      // ws may hold another configuration's poses (update_q_cache keeps its results only)
+      forward_kinematics(model, ws, q);
+      compute_ground_subspaces(model, ws, q);
+      for (int p : so.passive) add_passive_generalized_force(model, ws, model.forces[p], q, u, tau_);
     }
     std::vector<Vec6>* fe = nullptr;
     if (P.loads) {
@@ -856,24 +947,35 @@ struct Runner {
     for (int a = 0; a < nf; ++a) ydot[nq + so.free_coordinates[a]] = qdd_f_[a];
   }
 
+  // the rows recorded so far (put into R's matrices once, at the end: growing a matrix row by
+  // row copies it every time)
+  std::vector<double> rec_t;
+  std::vector<Eigen::VectorXd> rec_y, rec_x, rec_f;
+
   void record(double t, const Eigen::VectorXd& y) {
-    const Eigen::Index r = R.state_time.size();
-    R.state_time.conservativeResize(r + 1);
-    R.state_time[r] = t;
-    R.states.conservativeResize(r + 1, ny());
-    R.states.row(r) = y.transpose();
+    rec_t.push_back(t);
+    rec_y.push_back(y);
     Eigen::VectorXd ydot, act;
     rhs(t, y, ydot, &act);
     Eigen::VectorXd ctl(na);
     for (int j = 0; j < na; ++j) ctl[j] = control_at(j, t);
-    R.control_time.conservativeResize(r + 1);
-    R.control_time[r] = t;
-    R.controls.conservativeResize(r + 1, na);
-    R.controls.row(r) = ctl.transpose();
-    R.force_time.conservativeResize(r + 1);
-    R.force_time[r] = t;
-    R.forces.conservativeResize(r + 1, na);
-    R.forces.row(r) = act.transpose();
+    rec_x.push_back(ctl);
+    rec_f.push_back(act);
+  }
+
+  void finish_records() {
+    const Eigen::Index n = static_cast<Eigen::Index>(rec_t.size());
+    R.state_time = Eigen::Map<const Eigen::VectorXd>(rec_t.data(), n);
+    R.control_time = R.state_time;
+    R.force_time = R.state_time;
+    R.states.resize(n, ny());
+    R.controls.resize(n, na);
+    R.forces.resize(n, na);
+    for (Eigen::Index r = 0; r < n; ++r) {
+      R.states.row(r) = rec_y[r].transpose();
+      R.controls.row(r) = rec_x[r].transpose();
+      R.forces.row(r) = rec_f[r].transpose();
+    }
   }
 
   void fail(double t, const std::string& why) { R.failures.push_back({t, why}); }
@@ -902,7 +1004,7 @@ struct Runner {
         y[2 * nq + 2 * k] = a0;
         const auto lit = f.properties.find("default_fiber_length");
         double l0 = lit != f.properties.end() ? std::atof(lit->second.c_str()) : mm[k].optimal_fiber_length;
-        if (O.equilibrate_muscles) l0 = thelen_equilibrium_fiber_length(mm[k], L[k], a0);
+        if (O.equilibrate_muscles || rigid_tendon(k)) l0 = equilibrium_fiber_length(mm[k], L[k], a0);
         y[2 * nq + 2 * k + 1] = l0;
       }
     }
@@ -991,6 +1093,7 @@ struct Runner {
         break;
       }
     }
+    finish_records();
     R.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   }
 };
@@ -1003,6 +1106,23 @@ CmcResult run_computed_muscle_control(const CmcProblem& problem, const CmcOption
   if (!problem.model) throw std::invalid_argument("CmcProblem: no model");
   Runner r(problem, options);
   r.run();
+  // rigid-tendon muscles have no fiber-length state: their columns go
+  std::vector<int> keep;
+  for (int c = 0; c < r.ny(); ++c) {
+    const int k = c >= 2 * r.nq ? (c - 2 * r.nq) / 2 : -1;
+    if (k >= 0 && (c - 2 * r.nq) % 2 == 1 && r.rigid_tendon(k)) continue;
+    keep.push_back(c);
+  }
+  if (static_cast<int>(keep.size()) < r.ny()) {
+    Eigen::MatrixXd states(r.R.states.rows(), static_cast<Eigen::Index>(keep.size()));
+    std::vector<std::string> labels;
+    for (std::size_t i = 0; i < keep.size(); ++i) {
+      states.col(static_cast<Eigen::Index>(i)) = r.R.states.col(keep[i]);
+      labels.push_back(r.R.state_labels[keep[i]]);
+    }
+    r.R.states = std::move(states);
+    r.R.state_labels = std::move(labels);
+  }
   return std::move(r.R);
 }
 

@@ -22,6 +22,12 @@
 //     the optimal force (OpenSim's RootSolver: Brent's method, tolerance 4e-3 on the control);
 //  6. the full state integrated over the window with CVODE (BDF): muscle excitations constant
 //     over the window (CMC's step controls), other actuators' controls linear between windows.
+// Muscles: Thelen2003Muscle and Millard2012EquilibriumMuscle (elastic tendon, with or without
+// fiber damping, or ignore_tendon_compliance), as model/muscle.hpp computes them; a Millard
+// muscle takes OpenSim's curve adjustments for its model (millard_finalized).
+// The fast target's exact QP: static_optimization.hpp's dual Newton, and where that stalls (the
+// gait models' 1 N·m reserves beside kilonewton muscles) a dual Newton with an exact line search
+// on the directional derivative; OpenSim's Ipopt last.
 // Before the first window, CMC's computeInitialStates: muscle states settled twice for 0.2 s
 // at control 0.01 with the kinematics held at t0, controls computed twice over a 0.03 s window
 // (settling again after the first), and the state predicted to t0 + 0.03, where tracking starts.
@@ -125,7 +131,8 @@ struct CmcResult {
   std::vector<int> actuators;
   std::vector<bool> is_muscle;
   /// The simulated states at every integrator step: columns q (nq), q̇ (nq), then per muscle
-  /// activation and fiber length, labelled with OpenSim 4 state paths.
+  /// activation and fiber length (none for a Millard muscle with ignore_tendon_compliance),
+  /// labelled with OpenSim 4 state paths.
   std::vector<std::string> state_labels;
   Eigen::VectorXd state_time;
   Eigen::MatrixXd states;
@@ -152,14 +159,15 @@ CmcResult run_computed_muscle_control(const CmcProblem& problem, const CmcOption
 // ---------------------------------------------------------------------------------------------
 // Pieces exposed for tests
 
-/// One Thelen muscle over one window with its musculotendon length given as a cubic Hermite
+/// One muscle (Thelen2003, or Millard2012 — elastic or rigid tendon) over one window with its musculotendon length given as a cubic Hermite
 /// between (l0, v0) at t0 and (l1, v1) at t1, under constant excitation: activation and fiber
 /// length integrated by an adaptive Runge-Kutta-Merson (Simbody's RungeKuttaMersonIntegrator
 /// error estimate), largest step max_step. `y` = [activation, fiber length] in and out.
-/// Returns the tendon force at t1 (N).
+/// Returns the tendon force at t1 (N). A rigid-tendon Millard muscle keeps y[1] unchanged.
 struct MuscleWindow {
   double t0 = 0, t1 = 0, l0 = 0, v0 = 0, l1 = 0, v1 = 0;
   double length(double t) const;
+  double speed(double t) const;  ///< d length / dt
 };
 double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double excitation, double y[2],
                             double accuracy = 5e-6, double max_step = 1e-3, int* steps = nullptr);
