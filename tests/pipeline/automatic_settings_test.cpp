@@ -2,6 +2,7 @@
 // inverse dynamics, CMC's derived task set, and the OpenSim reference cases run with them
 // instead of their hand-made files.
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 
 #include <pugixml.hpp>
 
@@ -185,50 +186,107 @@ std::string run(const std::string& args, const fs::path& log) {
   return std::string(COHORT_BINARY) + " " + args + " > " + log.string() + " 2>&1";
 }
 
-Table so_activations(const fs::path& dir, const std::string& force_set) {
+// the gait10dof18musc walk through the batch (IK, ID, SO, CMC over 0.7-1.1 s), with the
+// tutorial's reserve and CMC task files, or ("") with the automatic ones; the trial's folder
+fs::path walk_trial(const fs::path& dir, const std::string& force_set, const std::string& cmc_tasks) {
   const auto R = test::reference_dir() / "gait10dof18musc_walk";
   std::ostringstream m;
   m << "[experiment]\nname = \"auto\"\nmodel = \"" << (R / "subject01.osim").string() << "\"\noutput = \"out\"\n"
-    << "stages = [\"ik\", \"id\", \"so\"]\n"
+    << "stages = [\"ik\", \"id\", \"so\", \"cmc\"]\n"
     << "[parameters.ik]\ntask_set = \"" << (R / "IK/walk_Setup_IK.xml").string() << "\"\n"
     << "[parameters.so]\nforce_set = \"" << force_set << "\"\n"
+    << "[parameters.cmc]\ntask_set = \"" << cmc_tasks << "\"\n"
     << "[[subject]]\nid = \"S\"\nmass_kg = 72.6\n"
     << "[[trial]]\nsubject = \"S\"\nid = \"walk\"\nmarkers = \"" << (R / "subject01_walk.trc").string()
     << "\"\nexternal_loads = \"" << (R / "subject01_walk_grf.xml").string() << "\"\ntime = [0.7, 1.1]\n";
   fs::create_directories(dir);
   std::ofstream(dir / "manifest.toml") << m.str();
   EXPECT_EQ(test::shell(run("run " + (dir / "manifest.toml").string(), dir / "log.txt")), 0) << test::slurp(dir / "log.txt");
-  return read_sto((dir / "out/S/walk/so_activation.sto").string());
+  return dir / "out/S/walk";
 }
 
-TEST(AutomaticSettingsReference, Gait10dofStaticOptimizationAgreesWithTheHandMadeReserves) {
+// the largest RMS difference over the columns both tables have whose label `keep` accepts
+template <class Keep>
+std::pair<double, std::string> worst_rms(const Table& a, const Table& b, Keep keep, int* columns) {
+  std::pair<double, std::string> w{0.0, ""};
+  *columns = 0;
+  const Eigen::Index n = std::min(a.rows(), b.rows());
+  for (int c = 0; c < a.cols(); ++c) {
+    const int k = b.column(a.labels[c]);
+    if (k < 0 || !keep(a.labels[c])) continue;
+    ++*columns;
+    const double rms = std::sqrt((a.data.col(c).head(n) - b.data.col(k).head(n)).squaredNorm() / n);
+    if (rms > w.first) w = {rms, a.labels[c]};
+  }
+  return w;
+}
+
+TEST(AutomaticSettingsReference, Gait10dofWalkWithAutomaticReservesAndTasksAgreesWithTheHandMadeFiles) {
   REQUIRE_REFERENCE();
   const auto R = test::reference_dir() / "gait10dof18musc_walk";
-  const fs::path base = test::temp_dir("auto_so");
-  const Table hand = so_activations(base / "hand", (R / "CMC/gait10dof_Reserve_Actuators.xml").string());
-  const Table automatic = so_activations(base / "auto", "");
-  ASSERT_EQ(hand.rows(), automatic.rows());
-  double worst = 0;
-  std::string worst_muscle;
-  int muscles = 0;
+  const fs::path base = test::temp_dir("auto_walk");
+  const fs::path hand = walk_trial(base / "hand", (R / "CMC/gait10dof_Reserve_Actuators.xml").string(),
+                                   (R / "CMC/gait10dof_Kinematics_Tracking_Tasks.xml").string());
+  const fs::path automatic = walk_trial(base / "auto", "", "");
   const Model model = read_osim((R / "subject01.osim").string());
-  for (int c = 0; c < hand.cols(); ++c) {
-    const int a = automatic.column(hand.labels[c]);
-    const int f = model.force_index(hand.labels[c]);
-    if (a < 0 || f < 0 || model.forces[f].category != Force::Category::Muscle) continue;  // reserves
-    ++muscles;
-    const double rms = std::sqrt((hand.data.col(c) - automatic.data.col(a)).squaredNorm() / hand.rows());
-    if (rms > worst) {
-      worst = rms;
-      worst_muscle = hand.labels[c];
-    }
-  }
-  std::cout << "SO activations, automatic vs hand-made reserves: worst RMS " << worst << " (" << worst_muscle << ") over "
+  auto is_muscle = [&](const std::string& label) {
+    const int f = model.force_index(label);
+    return f >= 0 && model.forces[f].category == Force::Category::Muscle;
+  };
+  // SO: the muscles' activations
+  int muscles = 0;
+  const auto so = worst_rms(read_sto((hand / "so_activation.sto").string()), read_sto((automatic / "so_activation.sto").string()),
+                            is_muscle, &muscles);
+  std::cout << "SO activations, automatic vs hand-made reserves: worst RMS " << so.first << " (" << so.second << ") over "
             << muscles << " muscles\n";
   EXPECT_EQ(muscles, 18);
   // within the CMC issue's activation tolerance (0.1); the reserves differ (1 N m by hand, sized
   // for a 1% share here), so the muscles carry up to 1% less
-  EXPECT_LT(worst, 0.1);
+  EXPECT_LT(so.first, 0.1);
+  // CMC: the tutorial's tasks (kp 100, kv 20, weights by hand) and reserves, or the derived tasks
+  // and the automatic reserves: coordinates and activations within the CMC issue's tolerances
+  // (the states are at each run's integrator steps: the hand-made run's splined at the other's)
+  const Table ch = read_sto((hand / "cmc_states.sto").string()), ca = read_sto((automatic / "cmc_states.sto").string());
+  int coords = 0, acts = 0;
+  std::pair<double, std::string> q{0.0, ""}, a{0.0, ""};
+  for (const auto& c : test::compare_columns(ca, ch)) {
+    const LabelKey k = canonical_label(c.label);
+    const int qi = model.coordinate_index(k.name);
+    if (k.quantity == "value" && qi >= 0 && model.coordinates[qi].motion == MotionType::Rotational) {
+      ++coords;
+      if (c.rms > q.first) q = {c.rms, c.label};
+    } else if (k.quantity == "activation") {
+      ++acts;
+      // tib_ant_r and soleus_r: the two activations that alternate window to window in cohort's
+      // CMC of this walk (issue 6: 0.235 and 0.124 against OpenSim 4.6), where any change of
+      // reserves or weights moves them; held apart, within that issue's bounds for them
+      if (k.name == "tib_ant_r" || k.name == "soleus_r") {
+        std::cout << "  " << k.name << " activation RMS " << c.rms << "\n";
+        EXPECT_LT(c.rms, k.name == "tib_ant_r" ? 0.25 : 0.15);
+      } else if (c.rms > a.first) {
+        a = {c.rms, c.label};
+      }
+    }
+  }
+  std::cout << "CMC, automatic vs hand-made: worst coordinate RMS " << q.first * 180 / M_PI << " deg (" << q.second
+            << "), worst activation RMS of the other muscles " << a.first << " (" << a.second << ")\n";
+  EXPECT_GE(coords, 7);
+  EXPECT_EQ(acts, 18);
+  EXPECT_LT(q.first * 180 / M_PI, 0.5);
+  EXPECT_LT(a.first, 0.1);
+  // and every trust flag is stored for the automatic run, the pelvis's translational tracking too
+  const std::string db = (base / "auto/out/results.db").string();
+  sqlite3* h = nullptr;
+  ASSERT_EQ(sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  sqlite3_prepare_v2(h, "SELECT metric FROM quality ORDER BY metric", -1, &st, nullptr);
+  std::string metrics;
+  while (sqlite3_step(st) == SQLITE_ROW) metrics += std::string(reinterpret_cast<const char*>(sqlite3_column_text(st, 0))) + " ";
+  sqlite3_finalize(st);
+  sqlite3_close(h);
+  for (const char* m : {"ik_marker_error_max_m", "id_residual_force_fraction", "so_reserve_share", "cmc_tracking_error_deg",
+                        "cmc_tracking_error_m"})
+    EXPECT_NE(metrics.find(m), std::string::npos) << m << " not in " << metrics;
 }
 
 TEST(AutomaticSettingsReference, Arm26CmcWithDerivedTasksAndAutomaticReserves) {
