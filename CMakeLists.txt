@@ -140,6 +140,22 @@ if(COHORT_STATIC_DEPS)
     set(_fortran "${_gfortran_a}" "${_quadmath_a}")
   endif()
   set_property(TARGET Ceres::ceres APPEND PROPERTY INTERFACE_LINK_LIBRARIES ${COHORT_METIS_LIBRARY} unwind ${_fortran} m)
+  # GCC's OpenMP run time from its static archive (libgomp.a beside libgomp.so)
+  cohort_prefer_static(OpenMP::OpenMP_CXX)
+endif()
+# fmt and toml++ are header-only libraries that Debian also ships compiled (shared only): used
+# as headers, they are two shared libraries less at every start, and the program then needs no
+# shared libstdc++ (see -static-libstdc++ on the cohort target below)
+if(COHORT_STATIC_DEPS)
+  set(COHORT_FMT fmt::fmt-header-only)
+  get_target_property(_toml_include tomlplusplus::tomlplusplus INTERFACE_INCLUDE_DIRECTORIES)
+  add_library(cohort_toml INTERFACE)
+  target_include_directories(cohort_toml INTERFACE ${_toml_include})
+  target_compile_definitions(cohort_toml INTERFACE TOML_HEADER_ONLY=1)
+  set(COHORT_TOML cohort_toml)
+else()
+  set(COHORT_FMT fmt::fmt)
+  set(COHORT_TOML tomlplusplus::tomlplusplus)
 endif()
 
 # model/: what a body is (no solver libraries, no files of trials)
@@ -147,7 +163,7 @@ file(GLOB COHORT_MODEL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/model/*.cpp
 cohort_filter(COHORT_MODEL_SOURCES)
 add_library(cohort_model STATIC ${COHORT_MODEL_SOURCES})
 target_include_directories(cohort_model PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(cohort_model PUBLIC Eigen3::Eigen PkgConfig::PUGIXML fmt::fmt)
+target_link_libraries(cohort_model PUBLIC Eigen3::Eigen PkgConfig::PUGIXML ${COHORT_FMT})
 
 # solvers/: one file per stage algorithm
 file(GLOB COHORT_SOLVERS_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/*.cpp)
@@ -178,12 +194,20 @@ file(GLOB COHORT_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline
 cohort_filter(COHORT_PIPELINE_SOURCES)
 add_library(cohort_pipeline STATIC ${COHORT_PIPELINE_SOURCES})
 target_link_libraries(cohort_pipeline PUBLIC cohort_solvers cohort_model CLI11::CLI11 SQLite::SQLite3
-                      tomlplusplus::tomlplusplus OpenMP::OpenMP_CXX)
+                      ${COHORT_TOML} OpenMP::OpenMP_CXX)
 target_compile_definitions(cohort_pipeline PUBLIC COHORT_VERSION="${PROJECT_VERSION}")
 target_include_directories(cohort_pipeline PRIVATE ${CMAKE_BINARY_DIR}/generated)
 
 add_executable(cohort app/main.cpp)
 target_link_libraries(cohort PRIVATE cohort_pipeline)
+if(COHORT_STATIC_DEPS)
+  # the C++ run time linked in: no libstdc++.so/libgcc_s.so to map and relocate at every start
+  # (only the program: the tests and benchmarks link shared GoogleTest/Benchmark, which use the
+  # shared libstdc++); and a position-dependent executable: its 6,300 relative relocations are
+  # resolved by the linker instead of being written, page by page, at every start (the price:
+  # no address randomisation of the program's own image; the libraries keep theirs)
+  target_link_options(cohort PRIVATE -static-libstdc++ -static-libgcc -no-pie)
+endif()
 install(TARGETS cohort RUNTIME DESTINATION bin)
 
 if(COHORT_BUILD_TESTS)

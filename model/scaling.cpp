@@ -1,5 +1,6 @@
 #include "model/scaling.hpp"
 
+#include <charconv>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -81,17 +82,17 @@ std::vector<double> muscle_path_lengths(const Model& model) {
 }
 
 std::string format_property(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  // the shortest text that reads back to v
+  // the shortest text that reads back to v, as `std::ostream << setprecision(p)` (printf's %.pg)
+  // writes it: to_chars in the general format is that text, without a stream per trial
+  char buf[64];
   for (int p = 1; p <= 17; ++p) {
-    std::ostringstream t;
-    t.precision(p);
-    t << v;
-    if (std::strtod(t.str().c_str(), nullptr) == v) return t.str();
+    const auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, p);
+    double back = 0;
+    const auto b = std::from_chars(buf, r.ptr, back);
+    if (b.ec == std::errc() && b.ptr == r.ptr && back == v) return std::string(buf, r.ptr);
   }
-  return s.str();
+  const auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 17);
+  return std::string(buf, r.ptr);
 }
 
 }  // namespace

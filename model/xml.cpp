@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -159,9 +160,21 @@ bool parse_double(const std::string& token, double& out) {
 
 std::vector<double> numbers(const Document& doc, const pugi::xml_node& node) {
   std::vector<double> out;
-  for (const auto& tok : split_ws(node.text().get())) {
+  // tokens straight from the node's text: plain decimal numbers through from_chars (correctly
+  // rounded, as strtod), anything else (a sign '+', OpenSim's Inf/NaN spellings, ...) through
+  // parse_double
+  const char* p = node.text().get();
+  while (true) {
+    while (*p && is_ws(*p)) ++p;
+    if (!*p) break;
+    const char* b = p;
+    while (*p && !is_ws(*p)) ++p;
     double v;
-    if (!parse_double(tok, v)) throw doc.error(node, "expected numbers, found '" + tok + "'");
+    const auto r = std::from_chars(b, p, v);
+    if (r.ec != std::errc() || r.ptr != p) {
+      const std::string tok(b, p);
+      if (!parse_double(tok, v)) throw doc.error(node, "expected numbers, found '" + tok + "'");
+    }
     out.push_back(v);
   }
   return out;

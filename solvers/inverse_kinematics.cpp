@@ -1,7 +1,7 @@
 #include "solvers/inverse_kinematics.hpp"
 
+#include <Eigen/Cholesky>
 #include <ceres/ceres.h>
-#include <ceres/tiny_solver.h>
 
 #include <chrono>
 #include <cmath>
@@ -43,6 +43,14 @@ class FrameCost final : public ceres::CostFunction {
     for (std::size_t i = 0; i < free_.size(); ++i) free_col_[free_[i]] = static_cast<int>(i);
     Jp_ = Eigen::MatrixXd::Zero(3, model.nq());
     Jp2_ = Eigen::MatrixXd::Zero(3, model.nq());
+    marker_chain_.resize(markers_.size());
+    for (std::size_t m = 0; m < markers_.size(); ++m)
+      for (int body = model_.markers[markers_[m].marker].body; body > 0; body = model_.bodies[body].parent) {
+        const Joint& jt = model_.joints[body];
+        for (int k = jt.q_start; k < jt.q_start + jt.nq; ++k)
+          if (free_col_[k] >= 0) marker_chain_[m].emplace_back(k, free_col_[k]);
+      }
+    D_.resize(3, free_.size());
   }
 
   void set_frame(const Eigen::VectorXd* base_q, const Eigen::VectorXd* targets, int frame) {
@@ -159,6 +167,115 @@ class FrameCost final : public ceres::CostFunction {
     return true;
   }
 
+  // Half the squared residual norm at x; when JtJ and Jtr are given, also the normal equations
+  // of the residuals, JᵀJ (nf x nf) and Jᵀr, accumulated row block by row block. A marker's
+  // residuals depend only on the coordinates of its body's ancestors, so without eliminated
+  // couplers each marker adds a k x k block (k = its chain's free coordinates, at most a dozen)
+  // instead of the dense product of the whole residual Jacobian (what Evaluate() gives Ceres).
+  double normal_equations(const double* x, Eigen::MatrixXd* JtJ, Eigen::VectorXd* Jtr) const {
+    const bool normal = JtJ != nullptr;
+    const bool need_T = !eliminated_.empty();
+    const int nf = static_cast<int>(free_.size());
+    expand(x, q_, normal && need_T);
+    forward_kinematics(model_, ws_, q_);
+    if (normal) {
+      compute_ground_subspaces(model_, ws_, q_);
+      JtJ->setZero(nf, nf);
+      Jtr->setZero(nf);
+      rows_.resize(3, nf);
+    }
+    double sum = 0;
+    // a dense block of rows: JtJ += Rᵀ R, Jtr += Rᵀ e
+    auto add_dense = [&](int n, const double* e) {
+      for (int i = 0; i < n; ++i) {
+        JtJ->selfadjointView<Eigen::Lower>().rankUpdate(rows_.row(i).transpose());
+        Jtr->noalias() += e[i] * rows_.row(i).transpose();
+      }
+    };
+    // markers
+    for (std::size_t m = 0; m < markers_.size(); ++m) {
+      const IKMarkerTask& t = markers_[m];
+      const Vec3 x_G = targets_->segment<3>(3 * t.marker);
+      if (x_G.hasNaN() || t.weight == 0) continue;
+      const Marker& mk = model_.markers[t.marker];
+      const double sw = std::sqrt(t.weight * marker_scale_);
+      const Vec3 p = ws_.X_GB[mk.body].apply(mk.location);
+      const Vec3 e = sw * (p - x_G);
+      sum += e.squaredNorm();
+      if (!normal) continue;
+      if (!need_T) {
+        // d p / d q_k = v_k + w_k x p, over the chain's free coordinates only
+        const std::vector<std::pair<int, int>>& chain = marker_chain_[m];
+        const int k = static_cast<int>(chain.size());
+        for (int a = 0; a < k; ++a) {
+          const int qa = chain[a].first;
+          D_.col(a) = sw * (ws_.S_G.col(qa).tail<3>() + ws_.S_G.col(qa).head<3>().cross(p));
+        }
+        for (int a = 0; a < k; ++a) {
+          const int ca = chain[a].second;
+          const Vec3 da = D_.col(a);
+          (*Jtr)[ca] += da.dot(e);
+          for (int b = a; b < k; ++b) {
+            const int cb = chain[b].second;
+            // the lower triangle: (row, col) with row >= col
+            (*JtJ)(std::max(ca, cb), std::min(ca, cb)) += da.dot(D_.col(b));
+          }
+        }
+      } else {
+        point_jacobian(model_, ws_, mk.body, p, Jp_);
+        chain(Jp_, sw, rows_);
+        add_dense(3, e.data());
+      }
+    }
+    // coordinate tasks
+    for (const auto& t : ctasks_) {
+      const double ref = t.values.size() ? t.values[frame_] : t.value;
+      if (std::isnan(ref)) continue;
+      const double sw = std::sqrt(t.weight);
+      const double r = sw * (q_[t.coordinate] - ref);
+      sum += r * r;
+      if (!normal) continue;
+      if (!need_T) {
+        const int c = free_col_[t.coordinate];
+        if (c < 0) continue;
+        (*JtJ)(c, c) += sw * sw;
+        (*Jtr)[c] += sw * r;
+      } else {
+        rows_.row(0).setZero();
+        add_row(rows_, 0, t.coordinate, sw, need_T);
+        add_dense(1, &r);
+      }
+    }
+    // constraint penalties
+    const double sc = std::sqrt(w_constraint_);
+    for (const CoordinateCoupler* c : coupler_rows_) {
+      const FunctionValue fv = c->function->eval(q_[c->independent[0]]);
+      const double r = sc * (q_[c->dependent] - c->scale_factor * fv.f);
+      sum += r * r;
+      if (!normal) continue;
+      rows_.row(0).setZero();
+      add_row(rows_, 0, c->dependent, sc, need_T);
+      add_row(rows_, 0, c->independent[0], -sc * c->scale_factor * fv.df, need_T);
+      add_dense(1, &r);
+    }
+    for (const PointConstraintSpec* pc : points_) {
+      const Vec3 p1 = ws_.X_GB[pc->body1].apply(pc->p1), p2 = ws_.X_GB[pc->body2].apply(pc->p2);
+      const Vec3 e = sc * (p1 - p2);
+      sum += e.squaredNorm();
+      if (!normal) continue;
+      point_jacobian(model_, ws_, pc->body1, p1, Jp_);
+      point_jacobian(model_, ws_, pc->body2, p2, Jp2_);
+      Jp_ -= Jp2_;
+      chain(Jp_, sc, rows_);
+      add_dense(3, e.data());
+    }
+    // the upper triangle from the lower
+    if (normal)
+      for (int c = 1; c < nf; ++c)
+        for (int r = 0; r < c; ++r) (*JtJ)(r, c) = (*JtJ)(c, r);
+    return 0.5 * sum;
+  }
+
   const std::vector<int>& free() const { return free_; }
 
  private:
@@ -196,27 +313,80 @@ class FrameCost final : public ceres::CostFunction {
   mutable Workspace ws_;
   mutable Eigen::VectorXd q_;
   mutable Eigen::MatrixXd T_, Jp_, Jp2_;
+  // per marker task: (coordinate, free column) of its body's ancestors that are free
+  std::vector<std::vector<std::pair<int, int>>> marker_chain_;
+  mutable Eigen::Matrix<double, 3, Eigen::Dynamic> D_;                  // a marker's chain columns
+  mutable Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> rows_;  // dense rows of J
 };
 
-// The same residuals for Ceres' TinySolver (dense Levenberg-Marquardt without bounds and
-// with almost no overhead), used for the warm-started frames.
-struct TinyFrameCost {
-  typedef double Scalar;
-  enum { NUM_RESIDUALS = Eigen::Dynamic, NUM_PARAMETERS = Eigen::Dynamic };
-  const FrameCost* cost = nullptr;
-  mutable Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> J;
-  int NumResiduals() const { return cost->num_residuals(); }
-  int NumParameters() const { return cost->parameter_block_sizes()[0]; }
-  bool operator()(const double* x, double* residuals, double* jacobian) const {
-    double* jr = nullptr;
-    if (jacobian) {
-      J.resize(NumResiduals(), NumParameters());
-      jr = J.data();
+// Levenberg-Marquardt on the normal equations for the warm-started frames, step for step the
+// algorithm of Ceres' TinySolver (Jacobi scaling from the first Jacobian, Nielsen's update of
+// the damping, the same stopping rules: relative step, cost change, gradient), with JᵀJ
+// accumulated per marker (FrameCost::normal_equations) instead of a dense product, and the
+// normal equations of a trial point computed with its residuals (one kinematics pass per
+// iteration: warm-started steps are nearly always accepted).
+struct NormalLM {
+  struct Options {
+    int max_iterations = 200;
+    double gradient_tolerance = 1e-14;    // on the largest scaled gradient component
+    double parameter_tolerance = 1e-6;    // |dx| < tol (|x| + tol)
+    double function_tolerance = 1e-16;    // on the change of |r|²
+    double initial_trust_region_radius = 1e10;  // 1/(initial damping)
+  };
+  Options options;
+  int iterations = 0;
+  bool hit_max_iterations = false;
+  double cost = 0;  // |r|²/2 at the solution
+
+  Eigen::MatrixXd A, A_new, As, R;  // JᵀJ: unscaled, at the trial point, scaled, damped
+  Eigen::VectorXd b, b_new, s, g, step, dx, x_new;
+  Eigen::LDLT<Eigen::MatrixXd> ldlt;
+
+  void solve(const FrameCost& f, Eigen::VectorXd& x) {
+    const Eigen::Index n = x.size();
+    iterations = 0;
+    hit_max_iterations = false;
+    cost = f.normal_equations(x.data(), &A, &b);
+    s = (1.0 + A.diagonal().array().max(0.0).sqrt()).inverse();
+    auto scale = [&] {
+      As = s.asDiagonal() * A * s.asDiagonal();
+      g = -(s.array() * b.array()).matrix();
+    };
+    scale();
+    if (g.size() == 0 || g.cwiseAbs().maxCoeff() < options.gradient_tolerance) return;
+    if (cost < std::numeric_limits<double>::epsilon()) return;
+    double u = 1.0 / options.initial_trust_region_radius, v = 2;
+    for (iterations = 1; iterations < options.max_iterations; ++iterations) {
+      R = As;
+      for (Eigen::Index i = 0; i < n; ++i) R(i, i) += u * std::min(std::max(As(i, i), 1e-6), 1e32);
+      ldlt.compute(R);
+      step = ldlt.solve(g);
+      dx = s.asDiagonal() * step;
+      if (dx.norm() < options.parameter_tolerance * (x.norm() + options.parameter_tolerance)) return;
+      x_new = x + dx;
+      const double cost_new = f.normal_equations(x_new.data(), &A_new, &b_new);
+      const double cost_change = 2 * cost - 2 * cost_new;
+      const double model_change = step.dot(2 * g - As * step);
+      const double rho = cost_change / model_change;
+      if (rho > 0) {
+        x = x_new;
+        cost = cost_new;
+        if (std::abs(cost_change) < options.function_tolerance) return;
+        A.swap(A_new);
+        b.swap(b_new);
+        scale();
+        if (g.cwiseAbs().maxCoeff() < options.gradient_tolerance) return;
+        if (cost < std::numeric_limits<double>::epsilon()) return;
+        const double t = 2 * rho - 1;
+        u *= std::max(1.0 / 3.0, 1.0 - t * t * t);
+        v = 2;
+      } else {
+        if (std::abs(cost_change) < options.function_tolerance) return;
+        u *= v;
+        v *= 2;
+      }
     }
-    const double* params[1] = {x};
-    if (!cost->Evaluate(params, residuals, jacobian ? &jr : nullptr)) return false;
-    if (jacobian) Eigen::Map<Eigen::MatrixXd>(jacobian, NumResiduals(), NumParameters()) = J;
-    return true;
+    hit_max_iterations = true;
   }
 };
 
@@ -239,6 +409,7 @@ struct InverseKinematicsSolver::Impl {
   Stage full, root;
   bool have_root = false;
   ceres::Solver::Options solver_options;
+  NormalLM lm;
   Workspace ws;
 
   Impl(const Model& m, std::vector<IKMarkerTask> mk, std::vector<IKCoordinateTask> ct, InverseKinematicsOptions o)
@@ -284,26 +455,26 @@ struct InverseKinematicsSolver::Impl {
     }
   }
 
-  // a warm-started frame: TinySolver first; Ceres with bounds when it fails or leaves a range
+  // a warm-started frame: NormalLM first (nearly Gauss-Newton from the first step: warm starts
+  // are close, so undamped steps converge quadratically, and the damping still grows if a step
+  // fails); Ceres with bounds when it fails or leaves a range
   double run_fast(Stage& s, Eigen::VectorXd& q, const Eigen::VectorXd& targets, int frame, int& iterations,
                   bool& converged) {
     const auto& free = s.cost->free();
     Eigen::VectorXd x(free.size());
     for (std::size_t i = 0; i < free.size(); ++i) x[i] = q[free[i]];
     s.cost->set_frame(&q, &targets, frame);
-    TinyFrameCost f;
-    f.cost = s.cost;
-    ceres::TinySolver<TinyFrameCost> tiny;
-    tiny.options.max_num_iterations = opt.max_iterations;
-    tiny.options.gradient_tolerance = 1e-14;
-    tiny.options.parameter_tolerance = 1e-1 * opt.accuracy;
-    tiny.options.function_tolerance = 1e-16;
-    // nearly Gauss-Newton from the first step: warm starts are close, so undamped steps converge
-    // quadratically (the damping still grows if a step fails)
-    tiny.options.initial_trust_region_radius = 1e10;
-    const auto summary = tiny.Solve(f, &x);
-    iterations += summary.iterations;
-    bool ok = summary.status != ceres::TinySolver<TinyFrameCost>::HIT_MAX_ITERATIONS && x.allFinite();
+    lm.options.max_iterations = opt.max_iterations;
+    // the relative step at which a frame stops: a hundredth of `accuracy`, as the Ceres stages
+    // below. (With a tenth, as the TinySolver that this replaced had, a weakly observed
+    // coordinate stops where rounding leaves it: gait2354's lumbar rotation from float and
+    // double copies of the same markers differed by 0.016 or 0.05 deg depending on the order
+    // of the sums; with a hundredth, and a thousandth alike, by 0.042 deg, the data's own
+    // sensitivity. About 10% more iterations.)
+    lm.options.parameter_tolerance = 1e-2 * opt.accuracy;
+    lm.solve(*s.cost, x);
+    iterations += lm.iterations;
+    bool ok = !lm.hit_max_iterations && x.allFinite();
     for (std::size_t i = 0; ok && i < free.size(); ++i) {
       const Coordinate& c = model.coordinates[free[i]];
       if (c.clamped && (x[i] < c.range_min || x[i] > c.range_max)) ok = false;
@@ -313,7 +484,7 @@ struct InverseKinematicsSolver::Impl {
     Eigen::VectorXd qn;
     s.cost->expand(x.data(), qn, false);
     q = qn;
-    return summary.final_cost;
+    return lm.cost;
   }
 
   double run_stage(Stage& s, Eigen::VectorXd& q, const Eigen::VectorXd& targets, int frame, int& iterations, bool& converged) {

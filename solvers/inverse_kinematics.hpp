@@ -5,8 +5,13 @@
 // coordinates held at their default values (OpenSim's InverseKinematicsSolver). Couplers are
 // eliminated (the dependent coordinate follows its function) when the constraint weight is
 // infinite, else penalised with that weight; point constraints are penalised with the weight
-// (a stiff penalty when infinite). Solved with Ceres (analytic Jacobians), each frame warm
-// started from the last; the first frame from the better of two starts (see solve()).
+// (a stiff penalty when infinite). Each frame is warm started from the last and solved by
+// Levenberg-Marquardt on the normal equations (Ceres' TinySolver algorithm, JᵀJ accumulated
+// per marker over its chain's coordinates); a frame that does not converge there or leaves a
+// coordinate range is solved again by Ceres with bounds (analytic Jacobians), as is the first
+// frame, from the better of two starts (see solve()). (A start extrapolated from the last two
+// frames takes 10-35% fewer iterations, but moves weakly observed coordinates, such as
+// gait2354's lumbar joint, by up to 0.3 deg within the accuracy: not used.)
 #include <Eigen/Core>
 #include <limits>
 #include <memory>

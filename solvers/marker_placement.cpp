@@ -22,13 +22,14 @@ class PoseObjective {
                 const std::vector<IKCoordinateTask>& coords, const Eigen::VectorXd& targets, std::vector<int> free,
                 Eigen::VectorXd base)
       : model_(model), markers_(markers), coords_(coords), targets_(targets), free_(std::move(free)),
-        q_(std::move(base)), ws_(model), J_(3, model.nq()) {}
+        q_(std::move(base)), ws_(model), gq_(model.nq()) {}
 
   double eval(const Eigen::VectorXd& x, Eigen::VectorXd& g) {
     for (std::size_t i = 0; i < free_.size(); ++i) q_[free_[i]] = x[i];
     forward_kinematics(model_, ws_, q_);
     compute_ground_subspaces(model_, ws_, q_);
-    Eigen::VectorXd gq = Eigen::VectorXd::Zero(model_.nq());
+    Eigen::VectorXd& gq = gq_;
+    gq.setZero();
     double f = 0;
     for (const auto& t : markers_) {
       const Vec3 x_G = targets_.segment<3>(3 * t.marker);
@@ -37,8 +38,15 @@ class PoseObjective {
       const Vec3 p = ws_.X_GB[mk.body].apply(mk.location);
       const Vec3 e = p - x_G;
       f += 0.5 * t.weight * e.squaredNorm();
-      point_jacobian(model_, ws_, mk.body, p, J_);
-      gq.noalias() += t.weight * J_.transpose() * e;
+      // w Jᵀe over the marker's chain only: d p / d q_k = v_k + ω_k × p for the ancestors' q_k
+      // (the dense Jacobian of point_jacobian is zero everywhere else)
+      for (int body = mk.body; body > 0; body = model_.bodies[body].parent) {
+        const Joint& jt = model_.joints[body];
+        for (int k = jt.q_start; k < jt.q_start + jt.nq; ++k) {
+          const Vec3 d = ws_.S_G.col(k).tail<3>() + ws_.S_G.col(k).head<3>().cross(p);
+          gq[k] += t.weight * d.dot(e);
+        }
+      }
     }
     for (const auto& t : coords_) {
       const double d = q_[t.coordinate] - t.value;
@@ -59,7 +67,7 @@ class PoseObjective {
   std::vector<int> free_;
   Eigen::VectorXd q_;
   Workspace ws_;
-  Eigen::MatrixXd J_;
+  Eigen::VectorXd gq_;  // the gradient over all coordinates
 };
 
 // Moré & Thuente's safeguarded cubic/quadratic step (MINPACK's mcstep, as in Simbody's lbfgs)
