@@ -204,7 +204,7 @@ std::vector<std::pair<std::string, std::string>> spanned_reserves(const Model& m
 // the subject's ScaleTool setup with the manifest's model, static trial, mass and height, and
 // outputs named for the pipeline; written beside the subject's results as scale_setup.xml
 std::string effective_scale_setup(const Manifest& m, const SubjectSpec& s, const std::string& setup_path,
-                                  const fs::path& dir) {
+                                  const fs::path& dir, const std::string& static_trial) {
   pugi::xml_document doc;
   if (!doc.load_file(setup_path.c_str())) throw InputError(setup_path, 0, "cannot read the ScaleTool setup");
   pugi::xml_node tool = doc.document_element();
@@ -233,7 +233,7 @@ std::string effective_scale_setup(const Manifest& m, const SubjectSpec& s, const
   for (const char* part : {"ModelScaler", "MarkerPlacer"}) {
     pugi::xml_node p = tool.child(part);
     if (!p) continue;
-    set(p, "marker_file", fs::absolute(s.static_trial).lexically_normal().string());
+    set(p, "marker_file", fs::absolute(static_trial).lexically_normal().string());
     absolute(p.child("coordinate_file"));
     for (pugi::xml_node ts : p.children("IKTaskSet"))
       if (auto f = ts.attribute("file")) f.set_value(fs::absolute(folder / f.value()).lexically_normal().c_str());
@@ -430,6 +430,34 @@ std::optional<std::pair<double, double>> event_time_range(const TrialSpec& t, co
   return ranges.front();
 }
 
+// Data marker names made the model's: the parameter set's table (ik.marker_names) first, then
+// other spellings of the model's names (subject prefixes, case, separators; ik.match_marker_names).
+// Returns how many were renamed; `note` lists them.
+int rename_markers(const ParameterSet& P, const std::string& manifest, const Model& model, std::vector<std::string>& names,
+                   std::string& note) {
+  int renamed = 0;
+  for (const auto& [from, to] : P.mapping("ik", "marker_names")) {
+    const auto it = std::find(names.begin(), names.end(), from);
+    if (it == names.end()) continue;
+    if (to.size() != 1)
+      throw InputError(manifest, 0, "parameters.ik.marker_names." + from + ": expected one model marker name, not " +
+                                        std::to_string(to.size()));
+    if (model.marker_index(to.front()) < 0)
+      throw InputError(manifest, 0, "parameters.ik.marker_names: '" + from + "' -> '" + to.front() + "', but the model " +
+                                        model.file + " has no marker '" + to.front() + "'");
+    *it = to.front();
+    ++renamed;
+    note += (note.empty() ? "" : "; ") + from + " -> " + to.front() + " (marker_names)";
+  }
+  if (P.boolean("ik", "match_marker_names"))
+    for (const auto& [from, to] : match_marker_names(model, names)) {
+      std::replace(names.begin(), names.end(), from, to);
+      ++renamed;
+      note += (note.empty() ? "" : "; ") + from + " -> " + to;
+    }
+  return renamed;
+}
+
 // The longest run of frames in which at least `fraction` of the model's markers that the data
 // has (in some frame) are present (all three coordinates finite), clipped to `within`; none when no frame has.
 std::optional<std::pair<double, double>> covered_time_range(const Model& model, const MarkerTable& trc, double fraction,
@@ -502,30 +530,9 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       MarkerTable trc = markers_c3d ? c3d_markers(*markers_c3d, c3d_options(P))
                                     : read_markers_file(t.markers, c3d_options(P));  // .trc or .c3d
       {
-        // the user's table of data names first, then data names in other spellings of the
-        // model's (subject prefixes, case, separators)
         std::string note;
-        int renamed = 0;
-        for (const auto& [from, to] : P.mapping("ik", "marker_names")) {
-          const auto it = std::find(trc.names.begin(), trc.names.end(), from);
-          if (it == trc.names.end()) continue;
-          if (to.size() != 1)
-            throw InputError(m.path, 0, "parameters.ik.marker_names." + from + ": expected one model marker name, not " +
-                                            std::to_string(to.size()));
-          if (model.marker_index(to.front()) < 0)
-            throw InputError(m.path, 0, "parameters.ik.marker_names: '" + from + "' -> '" + to.front() +
-                                            "', but the model " + model.file + " has no marker '" + to.front() + "'");
-          *it = to.front();
-          ++renamed;
-          note += (note.empty() ? "" : "; ") + from + " -> " + to.front() + " (marker_names)";
-        }
-        if (P.boolean("ik", "match_marker_names"))
-          for (const auto& [from, to] : match_marker_names(model, trc.names)) {
-            std::replace(trc.names.begin(), trc.names.end(), from, to);
-            ++renamed;
-            note += (note.empty() ? "" : "; ") + from + " -> " + to;
-          }
-        if (renamed) o.choices.push_back({"ik.renamed_markers", static_cast<double>(renamed), note});
+        if (const int renamed = rename_markers(P, m.path, model, trc.names, note))
+          o.choices.push_back({"ik.renamed_markers", static_cast<double>(renamed), note});
       }
       if (!resolved.time && P.boolean("ik", "auto_time_range")) {
         // no time range given: the longest stretch with enough of the model's markers (as recorded,
@@ -1015,21 +1022,31 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
       if (!sm.scale_setup.empty()) {
         const auto t0 = Clock::now();
         const fs::path dir = fs::path(m.output) / spec.id;
-        std::string how;
+        std::string how, static_trial = spec.static_trial;
+        const Model generic = read_osim(m.model);
+        // the static trial's marker names made the model's as the trials' are (a renamed copy
+        // beside the subject's results when any differs)
+        MarkerTable st = read_markers_file(spec.static_trial, c3d_options(m.parameters));
+        std::error_code ec;
+        fs::create_directories(dir, ec);
+        std::string renames;
+        if (rename_markers(m.parameters, m.path, generic, st.names, renames) > 0) {
+          static_trial = (dir / "static_renamed.trc").string();
+          write_trc(st, static_trial);
+          how += "; static trial markers renamed: " + renames;
+        }
         if (sm.automatic_scale) {
           // no setup given: measurements and marker placement from the model and the static trial
-          const Model generic = read_osim(m.model);
-          const MarkerTable st = read_markers_file(spec.static_trial, c3d_options(m.parameters));
           AutomaticScaleOptions ao;
           ao.min_pair_m = m.parameters.number("scale", "min_pair_m");
-          const AutomaticScaleSetup as = automatic_scale_setup(generic, st, fs::absolute(spec.static_trial).string(), ao);
-          std::error_code ec;
-          fs::create_directories(dir, ec);
+          const AutomaticScaleSetup as = automatic_scale_setup(generic, st, fs::absolute(static_trial).string(), ao);
           std::ofstream(sm.scale_setup) << as.xml;
           if (!fs::exists(sm.scale_setup)) throw InputError(sm.scale_setup, 0, "cannot write the automatic scale setup");
-          for (const auto& n : as.notes) how += (how.empty() ? "; automatic: " : "; ") + n;
+          std::string notes;
+          for (const auto& n : as.notes) notes += (notes.empty() ? "; automatic: " : "; ") + n;
+          how = notes + how;
         }
-        const std::string eff = effective_scale_setup(m, spec, sm.scale_setup, dir);
+        const std::string eff = effective_scale_setup(m, spec, sm.scale_setup, dir, static_trial);
         RunToolOptions ro;
         ro.out_dir = dir.string();
         ScaleToolOutcome so = scale_tool(SetupFile(eff), ro);

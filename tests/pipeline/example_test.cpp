@@ -430,6 +430,10 @@ TEST(Example, MarkerNamesInAnotherSpellingAreMatchedToTheModel) {
     n = n == "R_ACR" ? "RSHO" : n == "IJ" ? "STRN" : "P1:" + l;
   }
   write_trc(trc, (d / "data/S01/T1_handheld.trc").string());
+  // and S01's static trial in the tracking software's spelling: scaled as from the model's names
+  MarkerTable st = read_trc((d / "data/S01/static.trc").string());
+  for (auto& n : st.names) n = "P1:" + n;
+  write_trc(st, (d / "data/S01/static.trc").string());
   std::ofstream(d / "manifest.toml", std::ios::app) << "\n[parameters.ik]\nmarker_names = { RSHO = [\"R_ACR\"], STRN = [\"IJ\"] }\n";
   ASSERT_EQ(test::shell(run("run " + (d / "manifest.toml").string(), d.parent_path() / "run.txt")), 0)
       << test::slurp(d.parent_path() / "run.txt");
@@ -439,6 +443,10 @@ TEST(Example, MarkerNamesInAnotherSpellingAreMatchedToTheModel) {
   EXPECT_EQ(renamed[0][0], "18.0");
   const auto note = query(d / "out/results.db", "SELECT note FROM choice WHERE name = 'ik.renamed_markers'");
   EXPECT_NE(note[0][0].find("RSHO -> R_ACR (marker_names)"), std::string::npos) << note[0][0];
+  EXPECT_EQ(test::slurp(d / "out/S01/scale_set.xml"), test::slurp(src / "out/S01/scale_set.xml"));
+  EXPECT_TRUE(fs::exists(d / "out/S01/static_renamed.trc"));
+  EXPECT_EQ(query(d / "out/results.db", "SELECT COUNT(*) FROM stage_result WHERE stage = 'scale' AND message LIKE "
+                                        "'%static trial markers renamed:%P1:IJ -> IJ%'")[0][0], "4");
 }
 
 TEST(Example, ATrialWithoutATimeRangeRunsWhereItsMarkersAre) {
