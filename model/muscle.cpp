@@ -33,6 +33,25 @@ Corner corner_control_points(double x0, double y0, double dydx0, double x1, doub
   return {{x0, x0m, x0m, x1m, x1m, x1}, {y0, y0m, y0m, y1m, y1m, y1}};
 }
 
+// a curve of Bézier corners, with its extrapolation beyond [x_min, x_max] (lines of the end slopes)
+template <std::size_t N>
+SmoothSegmentedCurve segmented_curve(const Corner (&p)[N], double x_min, double x_max, double y_min, double y_max,
+                                     double dydx_min, double dydx_max) {
+  SmoothSegmentedCurve out;
+  for (const Corner& k : p) {
+    out.ctrl_x.push_back(k.x);
+    out.ctrl_y.push_back(k.y);
+  }
+  out.x_min = x_min;
+  out.x_max = x_max;
+  out.y_min = y_min;
+  out.y_max = y_max;
+  out.dydx_min = dydx_min;
+  out.dydx_max = dydx_max;
+  out.finalize();
+  return out;
+}
+
 // B(u) and dB/du of a quintic Bezier curve with control values p
 double bezier(double u, const std::array<double, 6>& p) {
   const double v = 1 - u;
@@ -240,19 +259,7 @@ SmoothSegmentedCurve make_fiber_active_force_length_curve(double x0, double x1, 
                        corner_control_points(x1s, y1s, dydx1s, x2, y2, dydx2, c),
                        corner_control_points(x2, y2, dydx2, x23, y23, dydx23, c),
                        corner_control_points(x23, y23, dydx23, x3, ylow, dydx3, c)};
-  SmoothSegmentedCurve out;
-  for (const Corner& k : p) {
-    out.ctrl_x.push_back(k.x);
-    out.ctrl_y.push_back(k.y);
-  }
-  out.x_min = x0;
-  out.x_max = x3;
-  out.y_min = ylow;
-  out.y_max = ylow;
-  out.dydx_min = 0;
-  out.dydx_max = 0;
-  out.finalize();
-  return out;
+  return segmented_curve(p, x0, x3, ylow, ylow, 0, 0);
 }
 
 SmoothSegmentedCurve make_fiber_force_velocity_curve(double fmax_e, double dydx_c, double dydx_near_c,
@@ -270,19 +277,7 @@ SmoothSegmentedCurve make_fiber_force_velocity_curve(double fmax_e, double dydx_
                        corner_control_points(xNearC, yNearC, dydx_near_c, xIso, yIso, dydx_iso, cC),
                        corner_control_points(xIso, yIso, dydx_iso, xNearE, yNearE, dydx_near_e, cE),
                        corner_control_points(xNearE, yNearE, dydx_near_e, xE, yE, dydx_e, cE)};
-  SmoothSegmentedCurve out;
-  for (const Corner& k : p) {
-    out.ctrl_x.push_back(k.x);
-    out.ctrl_y.push_back(k.y);
-  }
-  out.x_min = xC;
-  out.x_max = xE;
-  out.y_min = yC;
-  out.y_max = yE;
-  out.dydx_min = dydx_c;
-  out.dydx_max = dydx_e;
-  out.finalize();
-  return out;
+  return segmented_curve(p, xC, xE, yC, yE, dydx_c, dydx_e);
 }
 
 SmoothSegmentedCurve make_fiber_force_velocity_inverse_curve(double fmax_e, double dydx_c, double dydx_near_c,
@@ -314,19 +309,7 @@ SmoothSegmentedCurve make_fiber_force_length_curve(double e_zero, double e_iso, 
   const double y_low = y_foot + k_low * (x_low - x_foot);
   const Corner p[2] = {corner_control_points(x_zero, y_zero, 0, x_low, y_low, k_low, c),
                        corner_control_points(x_low, y_low, k_low, x_iso, y_iso, k_iso, c)};
-  SmoothSegmentedCurve out;
-  for (const Corner& k : p) {
-    out.ctrl_x.push_back(k.x);
-    out.ctrl_y.push_back(k.y);
-  }
-  out.x_min = x_zero;
-  out.x_max = x_iso;
-  out.y_min = y_zero;
-  out.y_max = y_iso;
-  out.dydx_min = 0;
-  out.dydx_max = k_iso;
-  out.finalize();
-  return out;
+  return segmented_curve(p, x_zero, x_iso, y_zero, y_iso, 0, k_iso);
 }
 
 SmoothSegmentedCurve make_tendon_force_length_curve(double e_iso, double k_iso, double f_toe, double curviness) {
@@ -341,19 +324,7 @@ SmoothSegmentedCurve make_tendon_force_length_curve(double e_iso, double k_iso, 
   const double y_toe_ctrl = y_foot + dydx_toe_mid * (x_toe_ctrl - x_foot);
   const Corner p[2] = {corner_control_points(x0, y0, dydx0, x_toe_ctrl, y_toe_ctrl, dydx_toe_mid, c),
                        corner_control_points(x_toe_ctrl, y_toe_ctrl, dydx_toe_mid, x_toe, y_toe, k_iso, c)};
-  SmoothSegmentedCurve out;
-  for (const Corner& k : p) {
-    out.ctrl_x.push_back(k.x);
-    out.ctrl_y.push_back(k.y);
-  }
-  out.x_min = x0;
-  out.x_max = x_toe;
-  out.y_min = y0;
-  out.y_max = y_toe;
-  out.dydx_min = dydx0;
-  out.dydx_max = k_iso;
-  out.finalize();
-  return out;
+  return segmented_curve(p, x0, x_toe, y0, y_toe, dydx0, k_iso);
 }
 
 MuscleModel muscle_model(const Force& f) {
