@@ -39,6 +39,7 @@ struct TrialInfo {
   double wall_s = NAN;
   std::map<std::string, std::string> condition;
   std::vector<QualityRecord> quality;
+  std::vector<ChoiceRecord> choices;  ///< the automatic choices made for it (issue 11)
   std::vector<StageRecord> stages;
   std::vector<EmgRow> emg;
   std::string page;  ///< relative to the report folder
@@ -213,6 +214,13 @@ int write_trial_page(const TrialInfo& ti, const std::vector<SeriesRecord>& serie
     pg << "</table>\n";
   }
   if (!ti.quality.empty()) pg << "<h2>Trust flags</h2>" << quality_table(ti.quality);
+  if (!ti.choices.empty()) {
+    pg << "<h2>Automatic choices</h2><table><tr><th>choice</th><th>value</th><th>how</th></tr>";
+    for (const auto& c : ti.choices)
+      pg << fmt::format("<tr><td>{}</td><td class=\"num\">{}</td><td>{}</td></tr>", escape(c.name), num(c.value),
+                        escape(c.note));
+    pg << "</table>\n";
+  }
 
   const SeriesRecord* ik = find_series(series, "ik.mot");
   const SeriesRecord* err = find_series(series, "ik_marker_errors.sto");
@@ -504,6 +512,12 @@ ReportSummary write_report(Store& store, const ReportOptions& options) {
       trials[it->second].quality.push_back({r[1], to_d(r[2]), to_d(r[3]), r[4] == "1"});
       trials[it->second].failed_flags += r[4] != "1";
     }
+  try {  // databases written before the choice table have none
+    for (const auto& r : rows_of(store, "SELECT trial_run_id, name, value, note FROM choice ORDER BY rowid"))
+      if (const auto it = by_run.find(std::stoll(r[0])); it != by_run.end())
+        trials[it->second].choices.push_back({r[1], to_d(r[2]), r[3]});
+  } catch (const std::exception&) {
+  }
   for (const auto& r : rows_of(store, "SELECT trial_run_id, stage, status, iterations, wall_s, message FROM stage_result ORDER BY rowid"))
     if (const auto it = by_run.find(std::stoll(r[0])); it != by_run.end())
       trials[it->second].stages.push_back({r[1], r[2], r[3].empty() ? 0 : std::stoi(r[3]), to_d(r[4]), r[5]});

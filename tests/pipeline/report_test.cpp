@@ -256,6 +256,10 @@ TEST(Report, PagesShowTrialsFailuresFlagsAndPlots) {
     for (const char* plot : {"aria-label=\"knee_angle_r\"", "aria-label=\"knee_angle_r_moment\"", "aria-label=\"soleus_r\""})
       EXPECT_NE(html.find(plot), std::string::npos) << p << " lacks " << plot;
     EXPECT_EQ(html.find("aria-label=\"hip_flexion_r_reserve\""), std::string::npos) << "a reserve plotted as a muscle";
+    // the trial's automatic choices, with how each was made
+    EXPECT_NE(html.find("<h2>Automatic choices</h2>"), std::string::npos) << p;
+    EXPECT_NE(html.find("filter.cutoff_hz</td>"), std::string::npos) << p;
+    EXPECT_NE(html.find("residual analysis of the markers"), std::string::npos) << p;
     expect_plots_have_data(html, p.filename().string());
   }
   // the EMG trial: envelope against SO with r and lag
