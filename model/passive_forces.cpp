@@ -66,11 +66,19 @@ double add_passive_generalized_force(const Model& model, const Workspace& ws, co
     const SpringGeometry g = spring_points(ws, f);
     const double tension = number(f, "stiffness", 1) * (g.d - number(f, "rest_length", 0));
     if (g.d <= 0) return tension;  // no direction
+    // ∂d/∂q = uᵀ (J2 − J1): each point's Jacobian column (ws.S_G, as point_jacobian) along u,
+    // over the coordinates of its body's chain only (no matrices: forward dynamics calls this
+    // at every right-hand side)
     const Vec3 u = (g.p2 - g.p1) / g.d;
-    Eigen::MatrixXd J1(3, model.nq()), J2(3, model.nq());
-    point_jacobian(model, ws, f.body, g.p1, J1);
-    point_jacobian(model, ws, f.body2, g.p2, J2);
-    tau.noalias() -= tension * ((J2 - J1).transpose() * u);  // ∂d/∂q = uᵀ (J2 − J1)
+    auto along = [&](int body, const Vec3& p, double sign) {
+      for (int b = body; b > 0; b = model.bodies[b].parent) {
+        const Joint& j = model.joints[b];
+        for (int k = j.q_start; k < j.q_start + j.nq; ++k)
+          tau[k] -= sign * tension * u.dot(Vec3(ws.S_G.col(k).tail<3>()) + Vec3(ws.S_G.col(k).head<3>()).cross(p));
+      }
+    };
+    along(f.body2, g.p2, 1);
+    along(f.body, g.p1, -1);
     return tension;
   }
   throw InputError(model.file, f.line, f.type + " '" + f.name + "' is not a passive element cohort applies");

@@ -1013,6 +1013,19 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
   std::vector<std::string> need;
   for (const auto& j : jobs)
     if (std::find(need.begin(), need.end(), j.spec->subject) == need.end()) need.push_back(j.spec->subject);
+  // the generic model, read once for the subjects scaled here (its static-trial renaming and the
+  // automatic measurements need it); a model that does not read fails those subjects
+  std::shared_ptr<const Model> generic;
+  std::string generic_error;
+  for (const auto& n : need)
+    if (!models[n].scale_setup.empty()) {
+      try {
+        generic = std::make_shared<const Model>(read_osim(m.model));
+      } catch (const std::exception& e) {
+        generic_error = e.what();
+      }
+      break;
+    }
   const int workers_models = opt.workers > 0 ? opt.workers : omp_get_num_procs();
 #pragma omp parallel for schedule(dynamic, 1) num_threads(workers_models)
   for (int k = 0; k < static_cast<int>(need.size()); ++k) {
@@ -1023,14 +1036,14 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
         const auto t0 = Clock::now();
         const fs::path dir = fs::path(m.output) / spec.id;
         std::string how, static_trial = spec.static_trial;
-        const Model generic = read_osim(m.model);
+        if (!generic) throw std::runtime_error(generic_error);
         // the static trial's marker names made the model's as the trials' are (a renamed copy
         // beside the subject's results when any differs)
         MarkerTable st = read_markers_file(spec.static_trial, c3d_options(m.parameters));
         std::error_code ec;
         fs::create_directories(dir, ec);
         std::string renames;
-        if (rename_markers(m.parameters, m.path, generic, st.names, renames) > 0) {
+        if (rename_markers(m.parameters, m.path, *generic, st.names, renames) > 0) {
           static_trial = (dir / "static_renamed.trc").string();
           write_trc(st, static_trial);
           how += "; static trial markers renamed: " + renames;
@@ -1039,7 +1052,7 @@ BatchSummary run_experiment(const Manifest& m, const BatchOptions& opt) {
           // no setup given: measurements and marker placement from the model and the static trial
           AutomaticScaleOptions ao;
           ao.min_pair_m = m.parameters.number("scale", "min_pair_m");
-          const AutomaticScaleSetup as = automatic_scale_setup(generic, st, fs::absolute(static_trial).string(), ao);
+          const AutomaticScaleSetup as = automatic_scale_setup(*generic, st, fs::absolute(static_trial).string(), ao);
           std::ofstream(sm.scale_setup) << as.xml;
           if (!fs::exists(sm.scale_setup)) throw InputError(sm.scale_setup, 0, "cannot write the automatic scale setup");
           std::string notes;

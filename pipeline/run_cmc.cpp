@@ -213,10 +213,7 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   CmcSetup s = read_cmc_setup(setup, overrides ? *overrides : CmcOptions{});
   if (final_time < s.final_time) s.final_time = final_time;
   ToolContext ctx(setup, opt, rep);
-  Model model = ctx.load_model(s.model_file);
-  for (std::size_t k = 0; k < s.force_set_files.size(); ++k)
-    model = with_force_set(model, s.force_set_files[k], s.replace_force_set && k == 0);
-  model = without_duplicate_forces(model, rep.warnings);
+  const Model model = ctx.load_model(s.model_file, s.force_set_files, s.replace_force_set);
   const int nq = model.nq();
 
   // desired kinematics: pad(60), lowpassFIR(50, cutoff), complete to every coordinate

@@ -169,14 +169,7 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
   rep.tool = setup.tool();
   const SoSetup s = read_so_setup(setup);
   ToolContext ctx(setup, opt, rep);
-  Model model = ctx.load_model(s.model_file);
-  for (std::size_t k = 0; k < s.force_set_files.size(); ++k)
-    model = with_force_set(model, s.force_set_files[k], s.replace_force_set && k == 0);
-  {
-    std::vector<std::string> w;
-    model = without_duplicate_forces(model, w);
-    for (const auto& x : w) ctx.warn(x);
-  }
+  Model model = ctx.load_model(s.model_file, s.force_set_files, s.replace_force_set);
   if (!s.use_model_force_set) model = with_coordinate_actuators_only(model);
 
   // coordinates in model units; a coordinate the file lacks keeps its default. A states_file

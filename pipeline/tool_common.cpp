@@ -134,6 +134,17 @@ Eigen::VectorXd coordinate_reference(const Model& model, const Table& file, int 
   return out;
 }
 
+Model ToolContext::load_model(const std::string& model_file, const std::vector<std::string>& force_set_files,
+                              bool replace) {
+  Model model = load_model(model_file);
+  for (std::size_t k = 0; k < force_set_files.size(); ++k)
+    model = with_force_set(model, force_set_files[k], replace && k == 0);
+  std::vector<std::string> w;
+  model = without_duplicate_forces(model, w);
+  for (const auto& x : w) warn(x);
+  return model;
+}
+
 Model without_duplicate_forces(const Model& in, std::vector<std::string>& warnings) {
   Model m = in;
   std::set<std::string> seen;

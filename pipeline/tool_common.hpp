@@ -16,6 +16,9 @@ class ToolContext {
   /// The model: --model when given (it fills an empty <model_file/>, and overrides a given
   /// one), else the setup's; an error naming the setup when neither exists.
   Model load_model(const std::string& model_file);
+  /// load_model, then the setup's force_set_files appended (the first replacing the model's
+  /// force set when `replace`), the first force of every name kept (a warning per duplicate).
+  Model load_model(const std::string& model_file, const std::vector<std::string>& force_set_files, bool replace);
   /// Where an output goes: with --out, that folder and the file's own name; else the file
   /// relative to `folder` (the setup's folder or its results directory). Creates the folder.
   std::string output_path(const std::string& file, const std::string& folder) const;
