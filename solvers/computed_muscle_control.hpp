@@ -45,6 +45,7 @@
 #include "model/function.hpp"
 #include "model/muscle.hpp"
 #include "model/workspace.hpp"
+#include "solvers/cvode_integrator.hpp"
 
 namespace cohort {
 
@@ -175,33 +176,5 @@ double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double 
 /// OpenSim's RootSolver on one scalar function: Brent's zeroin of f on [a, b] to tolerance tol
 /// in x (f(a) and f(b) are evaluated first; without a sign change it ends at an end).
 double brent_root(const std::function<double(double)>& f, double a, double b, double tol, int* evaluations = nullptr);
-
-/// A stiff ODE integrator (CVODE BDF, dense Newton with difference-quotient Jacobian) on
-/// ẏ = f(t, y). One per thread; it owns its SUNDIALS context.
-class CvodeIntegrator {
- public:
-  using Rhs = std::function<void(double t, const Eigen::VectorXd& y, Eigen::VectorXd& ydot)>;
-  struct Options {
-    double relative_tolerance = 1e-6, absolute_tolerance = 1e-8;
-    double max_step = 0, min_step = 0;  ///< 0: none
-    int max_steps = 20000;              ///< per advance
-  };
-  CvodeIntegrator(int n, Rhs rhs, const Options& options);
-  ~CvodeIntegrator();
-  CvodeIntegrator(const CvodeIntegrator&) = delete;
-  CvodeIntegrator& operator=(const CvodeIntegrator&) = delete;
-  /// Restarts at t0 from y0 (needed after a discontinuity of the right-hand side).
-  void reset(double t0, const Eigen::VectorXd& y0);
-  /// Integrates to t_end; `on_step` (may be empty) sees every internal step (t, y).
-  /// false with `message` on failure (the state is that of the last good step).
-  bool advance(double t_end, const std::function<void(double, const Eigen::VectorXd&)>& on_step,
-               std::string* message = nullptr, long* steps = nullptr);
-  double time() const;
-  const Eigen::VectorXd& state() const;
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-};
 
 }  // namespace cohort

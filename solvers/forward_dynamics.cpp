@@ -3,10 +3,6 @@
 
 #include "model/passive_forces.hpp"
 
-#include <cvode/cvode.h>
-#include <nvector/nvector_serial.h>
-#include <sunlinsol/sunlinsol_dense.h>
-#include <sunmatrix/sunmatrix_dense.h>
 
 #include <Eigen/Cholesky>
 #include <cmath>
@@ -15,6 +11,7 @@
 #include "model/dynamics.hpp"
 #include "model/error.hpp"
 #include "model/geometry_path.hpp"
+#include "solvers/cvode_integrator.hpp"
 #include "solvers/static_optimization.hpp"
 
 namespace cohort {
@@ -124,75 +121,53 @@ std::string IntegratorOptions::validate() const {
   return {};
 }
 
+// CVODE through solvers/cvode_integrator, with CVODE's own defaults for failed steps and a
+// fresh initial step at every reset (as a plain CVODE run)
 struct ForwardIntegrator::Impl {
   const ForwardDynamicsModel& fd;
-  IntegratorOptions options;
   Workspace ws;
-  SUNContext ctx = nullptr;
-  N_Vector y = nullptr;
-  SUNMatrix A = nullptr;
-  SUNLinearSolver LS = nullptr;
-  void* cvode = nullptr;
-  double t = 0;
-  Eigen::VectorXd state, u, ydot;
+  Eigen::VectorXd u;
   std::vector<Vec6> fext;
   const ControlFunction* controls = nullptr;
   const LoadFunction* loads = nullptr;
-  std::string error;
+  CvodeIntegrator cvode;
 
-  Impl(const ForwardDynamicsModel& f, const IntegratorOptions& o) : fd(f), options(o), ws(*f.model) {}
-  ~Impl() {
-    if (cvode) CVodeFree(&cvode);
-    if (LS) SUNLinSolFree(LS);
-    if (A) SUNMatDestroy(A);
-    if (y) N_VDestroy(y);
-    if (ctx) SUNContext_Free(&ctx);
+  static CvodeIntegrator::Options cvode_options(const IntegratorOptions& o) {
+    if (const std::string e = o.validate(); !e.empty()) throw InputError("integrator options", 0, e);
+    CvodeIntegrator::Options c;
+    c.relative_tolerance = o.relative_tolerance;
+    c.absolute_tolerance = o.absolute_tolerance;
+    c.max_step = o.max_step;
+    c.min_step = o.min_step;
+    c.max_steps = o.max_steps;
+    c.max_error_test_fails = 7;
+    c.max_convergence_fails = 10;
+    c.reuse_last_step = false;
+    return c;
   }
-
-  static int rhs(sunrealtype t, N_Vector yv, N_Vector ydotv, void* data) {
-    Impl& self = *static_cast<Impl*>(data);
-    const Eigen::Index n = self.fd.state_size();
-    Eigen::Map<const Eigen::VectorXd> ym(N_VGetArrayPointer(yv), n);
-    self.state = ym;
-    self.u.resize(self.fd.control_size());
-    (*self.controls)(t, self.u);
+  // ẏ under the controls (and loads) of the current advance
+  void rhs(double t, const Eigen::VectorXd& y, Eigen::VectorXd& ydot) {
+    u.resize(fd.control_size());
+    (*controls)(t, u);
     const std::vector<Vec6>* f_ext = nullptr;
-    if (self.loads) {
-      forward_kinematics(*self.fd.model, self.ws, self.state.head(self.fd.nq));
-      self.fext.assign(self.fd.model->bodies.size(), Vec6::Zero());
-      (*self.loads)(t, self.ws, self.fext);
-      f_ext = &self.fext;
+    if (loads) {
+      forward_kinematics(*fd.model, ws, y.head(fd.nq));
+      fext.assign(fd.model->bodies.size(), Vec6::Zero());
+      (*loads)(t, ws, fext);
+      f_ext = &fext;
     }
-    forward_dynamics_derivative(self.fd, self.ws, self.state, self.u, f_ext, self.ydot);
-    if (!self.ydot.allFinite()) return 1;  // recoverable: CVODE cuts the step
-    Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(ydotv), n) = self.ydot;
-    return 0;
+    forward_dynamics_derivative(fd, ws, y, u, f_ext, ydot);
+  }
+  Impl(const ForwardDynamicsModel& f, const IntegratorOptions& o)
+      : fd(f), ws(*f.model),
+        cvode(static_cast<int>(f.state_size()),
+              [this](double t, const Eigen::VectorXd& y, Eigen::VectorXd& ydot) { rhs(t, y, ydot); }, cvode_options(o)) {
+    cvode.reset(0.0, Eigen::VectorXd::Zero(f.state_size()));
   }
 };
 
 ForwardIntegrator::ForwardIntegrator(const ForwardDynamicsModel& fd, const IntegratorOptions& options)
-    : impl_(std::make_unique<Impl>(fd, options)) {
-  if (const std::string e = options.validate(); !e.empty()) throw InputError("integrator options", 0, e);
-  Impl& s = *impl_;
-  const sunindextype n = fd.state_size();
-  if (SUNContext_Create(nullptr, &s.ctx) != 0) throw std::runtime_error("SUNDIALS: cannot create a context");
-  s.y = N_VNew_Serial(n, s.ctx);
-  N_VConst(0.0, s.y);
-  s.cvode = CVodeCreate(CV_BDF, s.ctx);
-  if (!s.y || !s.cvode || CVodeInit(s.cvode, &Impl::rhs, 0.0, s.y) != CV_SUCCESS)
-    throw std::runtime_error("CVODE: initialisation failed");
-  CVodeSetUserData(s.cvode, &s);
-  CVodeSStolerances(s.cvode, options.relative_tolerance, options.absolute_tolerance);
-  s.A = SUNDenseMatrix(n, n, s.ctx);
-  s.LS = SUNLinSol_Dense(s.y, s.A, s.ctx);
-  if (CVodeSetLinearSolver(s.cvode, s.LS, s.A) != CV_SUCCESS) throw std::runtime_error("CVODE: linear solver failed");
-  CVodeSetMaxNumSteps(s.cvode, options.max_steps);
-  if (options.max_step > 0) CVodeSetMaxStep(s.cvode, options.max_step);
-  if (options.min_step > 0) CVodeSetMinStep(s.cvode, options.min_step);
-  // no error text on stderr: failures come back as a Result
-  CVodeSetErrHandlerFn(
-      s.cvode, [](int, const char*, const char*, char* msg, void* data) { static_cast<Impl*>(data)->error = msg; }, &s);
-}
+    : impl_(std::make_unique<Impl>(fd, options)) {}
 
 ForwardIntegrator::~ForwardIntegrator() = default;
 
@@ -201,37 +176,20 @@ void ForwardIntegrator::reset(double t0, const Eigen::VectorXd& y0) {
   if (y0.size() != s.fd.state_size())
     throw InputError(s.fd.model->file, 0, fmt::format("forward simulation: the state has {} values, the model needs {}", y0.size(),
                                  s.fd.state_size()));
-  Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(s.y), y0.size()) = y0;
-  s.state = y0;
-  s.t = t0;
-  CVodeReInit(s.cvode, t0, s.y);
+  s.cvode.reset(t0, y0);
 }
 
 ForwardIntegrator::Result ForwardIntegrator::advance(double t_end, const ControlFunction& controls,
                                                      const LoadFunction* loads) {
   Impl& s = *impl_;
   Result r;
-  if (t_end <= s.t) return r;
   s.controls = &controls;
   s.loads = loads;
-  s.error.clear();
-  long before = 0, after = 0;
-  CVodeGetNumSteps(s.cvode, &before);
-  CVodeSetStopTime(s.cvode, t_end);
-  sunrealtype t = s.t;
-  const int flag = CVode(s.cvode, t_end, s.y, &t, CV_NORMAL);
-  CVodeGetNumSteps(s.cvode, &after);
-  r.steps = after - before;
-  s.t = t;
-  s.state = Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(s.y), s.fd.state_size());
-  if (flag < 0) {
-    r.ok = false;
-    r.message = fmt::format("CVODE stopped at t = {:.6g} s (flag {}){}{}", t, flag, s.error.empty() ? "" : ": ", s.error);
-  }
+  r.ok = s.cvode.advance(t_end, {}, &r.message, &r.steps);
   return r;
 }
 
-double ForwardIntegrator::time() const { return impl_->t; }
-const Eigen::VectorXd& ForwardIntegrator::state() const { return impl_->state; }
+double ForwardIntegrator::time() const { return impl_->cvode.time(); }
+const Eigen::VectorXd& ForwardIntegrator::state() const { return impl_->cvode.state(); }
 
 }  // namespace cohort
