@@ -23,6 +23,13 @@ namespace fs = std::filesystem;
 
 using test::relabel_standard;  // the standard's 3.x labels as the result's 4.x state paths
 
+// a setup's text with element <tag> set to v: the element, not its mention in the comment before it
+void set_element(std::string& x, const std::string& tag, const std::string& v) {
+  const auto a = x.rfind("<" + tag + ">"), b = x.rfind("</" + tag + ">");
+  ASSERT_NE(a, std::string::npos) << tag;
+  x.replace(a, b - a, "<" + tag + ">" + v);
+}
+
 struct CmcCase {
   CmcRunSummary summary;
   std::vector<test::ColumnRms> rms;
@@ -129,12 +136,7 @@ TEST(CmcReference, Arm26FailuresAreRecorded) {
         << "</ControlLinear>\n";
     c << "</objects></ControlSet></OpenSimDocument>\n";
     std::string x = test::slurp(dir / "arm26_Setup_CMC.xml");
-    auto set = [&](const std::string& tag, const std::string& v) {
-      // the element, not its mention in the comment before it
-      const auto a = x.rfind("<" + tag + ">"), b = x.rfind("</" + tag + ">");
-      ASSERT_NE(a, std::string::npos) << tag;
-      x.replace(a, b - a, "<" + tag + ">" + v);
-    };
+    auto set = [&](const std::string& tag, const std::string& v) { set_element(x, tag, v); };
     set("model_file", (dir / "arm26.osim").string());
     set("force_set_files", (dir / "arm26_Reserve_Actuators.xml").string());
     set("desired_kinematics_file", (dir / "arm26_InverseKinematics.mot").string());
@@ -176,12 +178,7 @@ TEST(CmcReference, Arm26SlowTargetTracks) {
   const fs::path dir = test::reference_dir() / "arm26_core_tests" / "cmc";
   const fs::path work = test::temp_dir("cmc_slow");
   std::string x = test::slurp(dir / "arm26_Setup_CMC.xml");
-  auto set = [&](const std::string& tag, const std::string& v) {
-    // the element, not its mention in the comment before it
-      const auto a = x.rfind("<" + tag + ">"), b = x.rfind("</" + tag + ">");
-    ASSERT_NE(a, std::string::npos) << tag;
-    x.replace(a, b - a, "<" + tag + ">" + v);
-  };
+  auto set = [&](const std::string& tag, const std::string& v) { set_element(x, tag, v); };
   set("model_file", (dir / "arm26.osim").string());
   set("force_set_files", (dir / "arm26_Reserve_Actuators.xml").string());
   set("desired_kinematics_file", (dir / "arm26_InverseKinematics.mot").string());

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <sstream>
 #include <string>
@@ -129,20 +130,24 @@ TEST(Example, InverseKinematicsRecoversTheTrueCoordinatesWithinOneDegree) {
   std::cout << "worst IK coordinate RMS against the truth: " << worst << " deg\n";
 }
 
-TEST(Example, StaticOptimizationActivationsFollowTheTrueOnes) {
-  // r >= 0.8 for every muscle the truth clearly uses (its activation varies by more than 0.05);
-  // muscles the simulation leaves near their lower bound have no shape to correlate
+// r >= 0.8 against the true activations for every muscle the truth clearly uses (its activation
+// varies by more than 0.05), over every trial; muscles the simulation leaves near their lower
+// bound have no shape to correlate. `column` finds a muscle's activation column in `file`.
+void expect_activations_follow_the_truth(const std::string& file, const std::string& what,
+                                         const std::function<int(const Table&, const std::string&)>& column) {
   const fs::path& d = example();
   int checked = 0;
   double worst = 1;
   std::string worst_name;
   for (const auto& [s, t] : trials()) {
-    const Table so = read_sto((d / "out" / s / t / "so_activation.sto").string());
+    const Table sim = read_sto((d / "out" / s / t / file).string());
     const Table truth = read_sto((d / "truth" / s / (t + "_activation.sto")).string());
     for (int c = 0; c < truth.cols(); ++c) {
-      const Eigen::VectorXd ref = at(truth, c, so.time);
+      const Eigen::VectorXd ref = at(truth, c, sim.time);
       if (ref.maxCoeff() - ref.minCoeff() < 0.05) continue;
-      const double r = pearson(so.data.col(so.column(truth.labels[c])), ref);
+      const int k = column(sim, truth.labels[c]);
+      ASSERT_GE(k, 0) << truth.labels[c];
+      const double r = pearson(sim.data.col(k), ref);
       ++checked;
       if (r < worst) {
         worst = r;
@@ -152,35 +157,19 @@ TEST(Example, StaticOptimizationActivationsFollowTheTrueOnes) {
     }
   }
   EXPECT_GT(checked, 40);
-  std::cout << checked << " muscle activations compared; lowest r " << worst << " (" << worst_name << ")\n";
+  std::cout << checked << " " << what << " activations compared; lowest r " << worst << " (" << worst_name << ")\n";
+}
+
+TEST(Example, StaticOptimizationActivationsFollowTheTrueOnes) {
+  expect_activations_follow_the_truth("so_activation.sto", "SO muscle",
+                                      [](const Table& t, const std::string& m) { return t.column(m); });
 }
 
 TEST(Example, CmcActivationsFollowTheTrueOnes) {
-  // CMC (the cmc stage, its CMC_TaskSet derived from the parameter set) tracks the IK
-  // coordinates; its activations against the truth, for the muscles the truth clearly uses
-  const fs::path& d = example();
-  int checked = 0;
-  double worst = 1;
-  std::string worst_name;
-  for (const auto& [s, t] : trials()) {
-    const Table cmc = read_sto((d / "out" / s / t / "cmc_states.sto").string());
-    const Table truth = read_sto((d / "truth" / s / (t + "_activation.sto")).string());
-    for (int c = 0; c < truth.cols(); ++c) {
-      const Eigen::VectorXd ref = at(truth, c, cmc.time);
-      if (ref.maxCoeff() - ref.minCoeff() < 0.05) continue;
-      const int k = cmc.column("/forceset/" + truth.labels[c] + "/activation");
-      ASSERT_GE(k, 0) << truth.labels[c];
-      const double r = pearson(cmc.data.col(k), ref);
-      ++checked;
-      if (r < worst) {
-        worst = r;
-        worst_name = s + "/" + t + " " + truth.labels[c];
-      }
-      EXPECT_GE(r, 0.8) << s << "/" << t << " " << truth.labels[c];
-    }
-  }
-  EXPECT_GT(checked, 40);
-  std::cout << checked << " CMC activations compared; lowest r " << worst << " (" << worst_name << ")\n";
+  // CMC (the cmc stage, its CMC_TaskSet derived from the trial) tracks the IK coordinates
+  expect_activations_follow_the_truth("cmc_states.sto", "CMC", [](const Table& t, const std::string& m) {
+    return t.column("/forceset/" + m + "/activation");
+  });
 }
 
 TEST(Example, EmgValidationCorrelatesExceptOnTheNoisyChannel) {
