@@ -21,13 +21,20 @@
 // 1e-4, and where the cylinder does not wrap, OpenSim's stale previous-wrap result is replaced by
 // no wrap). PathState::unsupported_wraps counts wraps over any other type.
 //
-// Moment arms follow OpenSim's sign convention r = -dL/dq and are computed from path-point
-// Jacobians: dL/dq = sum over straight segments of e_i . (J(p_{i+1}) - J(p_i)), where wrap
-// tangent points count as points fixed in the wrap object's body (the generalized forces of a
-// unit tension along the path, as OpenSim's MomentArmSolver and GeometryPath's
-// addInEquivalentForces apply them). The coupled-coordinate variant adds, for an independent
-// coordinate of a CoordinateCouplerConstraint, the dependent coordinate's partial times the
-// coupling derivative (OpenSim's MomentArmSolver projects the unit speed onto the constraints).
+// Moment arms follow OpenSim's sign convention r = -dL/dq and are the exact derivative of the
+// length as computed. On straight segments that is dL/dq = sum over segments of
+// e_i . (J(p_{i+1}) - J(p_i)). Over a wrap object, the tangent points also move with the points
+// the path runs between, and OpenSim's wrap algorithms are heuristics (planar constructions, a
+// 1 mm polyline, tangency to 0.1 degree), not exact shortest paths. So tension along the
+// segments with the tangent points fixed in the wrap body (OpenSim's MomentArmSolver) is not
+// -dL/dq there: on arm26 they differ by up to 0.6 mm. cohort differentiates the wrap algorithms
+// themselves, in forward-mode dual numbers (ceres::Jet) seeded with the bodies' motion per
+// coordinate. Branches compare values only, and the Newton roots of the closest-point problems
+// get their implicit derivative. The moment arms are then -dL/dq to round-off, and a path's
+// generalized forces -T dL/dq do no work beyond T dL/dt, the power the muscle sees through its
+// lengthening speed. The coupled-coordinate variant adds, for an independent coordinate of a
+// CoordinateCouplerConstraint, the dependent coordinate's partial times the coupling derivative
+// (OpenSim's MomentArmSolver projects the unit speed onto the constraints).
 #include <Eigen/Core>
 #include <vector>
 
@@ -65,7 +72,7 @@ double geometry_path_length(const Model& model, const Workspace& ws, const Eigen
 
 /// dL/dq (1 x nq) of a computed path state; ws needs the poses and ws.S_G
 /// (compute_ground_subspaces or forward_kinematics with speeds). Partial derivatives: every
-/// coordinate independent.
+/// coordinate independent. Exact for wrapped paths too (the wrap algorithms are differentiated).
 void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
                           const GeometryPath& path, const PathState& state,
                           Eigen::Ref<Eigen::VectorXd> dL_dq);

@@ -1,4 +1,4 @@
-// Muscle paths: moment arms from path-point Jacobians against central finite differences of the
+// Muscle paths: moment arms (the derivative of the wrap algorithms, see geometry_path.hpp) against central finite differences of the
 // path length (issue 4: every muscle and coordinate of arm26, with wrapping, and gait2354, to
 // 1e-6 m), on states spread over each coordinate's range.
 #include <gtest/gtest.h>
@@ -66,7 +66,7 @@ Worst check_model(const Model& model, int states, int* unsupported, int which = 
         const double e = std::abs(fd - r[i]);
         if (e > worst.err) {
           worst.err = e;
-          worst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": jacobian " +
+          worst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": analytic " +
                         std::to_string(r[i]) + " fd " + std::to_string(fd);
         }
       }
@@ -92,16 +92,15 @@ TEST(GeometryPath, MomentArmsMatchFiniteDifferencesArm26) {
   // states where a path touches no wrap object: issue 4's 1e-6 m
   const Worst straight = check_model(model, 40, &unsupported, 1);
   EXPECT_LT(straight.err, 1e-6) << straight.where;
-  // wrapped states: OpenSim's wrap algorithms are heuristics — WrapCylinder::wrapLine places
-  // the tangent points by a planar construction (and, over several objects, slides them until
-  // tangent within 0.1 degree); WrapEllipsoid::wrapLine fits the tangent points in one plane and
-  // measures the surface path as a 1 mm polyline — so the wrapped path is not exactly the
-  // shortest one and the Jacobian moment arm (what OpenSim's MomentArmSolver and the path's
-  // generalized forces use) differs from -dL/dq of that path. Measured: up to 6.1e-4 m
-  // (BIClong over the BIClonghh ellipsoid), 4.1e-4 m (TRIlong over three objects), 1.2e-4 m (BRA
-  // over the TRI cylinder). Bounded at 1e-3 m.
+  // wrapped states: OpenSim's wrap algorithms are heuristics (WrapCylinder::wrapLine places
+  // the tangent points by a planar construction and, over several objects, slides them until
+  // tangent within 0.1 degree; WrapEllipsoid::wrapLine fits them in one plane and measures a
+  // 1 mm polyline), so the path is not exactly the shortest one and tension along it (tangent
+  // points fixed in the wrap body) differs from -dL/dq by up to 6e-4 m here. cohort's moment arms
+  // differentiate the wrap algorithms themselves, so they are -dL/dq of the length computed:
+  // issue 4's 1e-6 m holds with wrapping too.
   const Worst wrapped = check_model(model, 40, nullptr, 2);
-  EXPECT_LT(wrapped.err, 1e-3) << wrapped.where;
+  EXPECT_LT(wrapped.err, 1e-6) << wrapped.where;
   std::cout << "arm26 moment arms: straight paths " << straight.err << " m, wrapped " << wrapped.err << " m ("
             << wrapped.where << ")\n";
   EXPECT_EQ(unsupported, 0);
@@ -346,7 +345,7 @@ TEST(WrapSphere, UpperLimbMomentArmsMatchFiniteDifferences) {
         Worst& wst = on_other ? other : sphere_only;
         if (e > wst.err) {
           wst.err = e;
-          wst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": jacobian " +
+          wst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": analytic " +
                       std::to_string(r[i]) + " fd " + std::to_string(fd7);
         }
       }
@@ -356,8 +355,8 @@ TEST(WrapSphere, UpperLimbMomentArmsMatchFiniteDifferences) {
             << sphere_wrapped << " sphere-wrapped paths; straight/sphere " << sphere_only.err << " m ("
             << sphere_only.where << "), over cylinders " << other.err << " m (" << other.where << ")\n";
   EXPECT_GT(sphere_wrapped, 0);
-  EXPECT_LT(sphere_only.err, 1e-5) << sphere_only.where;
-  EXPECT_LT(other.err, 1e-5) << other.where;
+  EXPECT_LT(sphere_only.err, 1e-6) << sphere_only.where;
+  EXPECT_LT(other.err, 1e-6) << other.where;
 }
 
 // ---- WrapTorus: tube centre circle of radius R in the torus's z = 0 plane, tube radius a ----
@@ -410,10 +409,10 @@ TEST(WrapTorus, ALineOverTheTubeIsLengthenedAndContinuous) {
     }
     prev = e.length;
     // the cylinder tangent to the tube's centre circle at the line's closest point is not the
-    // shortest path over the torus, so the Jacobian moment arm (tangent points fixed in the
-    // torus) is not exactly -dL/dq: measured up to 3e-5 m here
+    // shortest path over the torus (tension along it differs from -dL/dq by up to 3e-5 m here);
+    // the moment arm is the derivative of the length computed
     if (e.wraps) {
-      EXPECT_NEAR(e.moment_arm, e.fd, 1e-4) << x;
+      EXPECT_NEAR(e.moment_arm, e.fd, 1e-6) << x;
     }
   }
   EXPECT_GT(wrapped, 20);
