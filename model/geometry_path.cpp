@@ -1344,7 +1344,11 @@ void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::
     };
     if (coords.size() <= 2) lanes(std::integral_constant<int, 2>());
     else lanes(std::integral_constant<int, 4>());
-    return;
+    if (dL_dq.allFinite()) return;
+    // a derivative that does not exist where the algorithm divides by a vanishing quantity
+    // (acos at 1: tangent points that meet): tension along the path, tangent points fixed in
+    // their wrap bodies, as OpenSim's MomentArmSolver applies it
+    dL_dq.setZero();
   }
   // straight segments between points of the path: dL/dq = sum e_i . (J(p_{i+1}) - J(p_i))
   auto add_point = [&](const PathPointAtState& p, const Vec3& e) {
