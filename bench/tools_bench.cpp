@@ -1,6 +1,6 @@
-// Issue 3 benchmark (a plain timing program): inverse kinematics per frame and inverse
-// dynamics per trial inside the tools, and whole-process `cohort run-tool` wall time on
-// OpenSim's setup files. Prints a Markdown section for BENCHMARKS.md.
+// Issues 3 and 4 benchmark (a plain timing program): inverse kinematics, inverse dynamics and
+// static optimization per frame inside the tools, and whole-process `cohort run-tool` wall
+// time on OpenSim's setup files. Prints a Markdown section for BENCHMARKS.md.
 //   tools_bench COHORT_BINARY [REPEATS]
 #include <sys/wait.h>
 
@@ -65,6 +65,10 @@ int main(int argc, char** argv) {
        "frame", -1, -1},
       {"ID gait10dof18musc_walk (151 frames, 6 Hz filter, 2 GRF)", (R / "gait10dof18musc_walk/ID/walk_Setup_ID.xml").string(),
        (R / "gait10dof18musc_walk/subject01.osim").string(), "frame", 7.0, 0.74},
+      {"SO arm26_core_tests (61 frames, 6 muscles, wrapping)", (R / "arm26_core_tests/so/arm26_Setup_StaticOptimization.xml").string(),
+       "", "frame", 6.4, 0.39},
+      {"SO gait10dof18musc_core_tests so_spring (18 muscles, reserves, ankle spring)",
+       (R / "gait10dof18musc_core_tests/so_spring/staticoptimization_spring_Setup.xml").string(), "", "frame", 29.0, 2.44},
   };
   std::printf("| case | inside the tool (per %s) | whole process `cohort run-tool` | OpenSim 4.6 here | speed-up (process) |\n",
               "frame");
