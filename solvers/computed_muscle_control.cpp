@@ -103,7 +103,8 @@ double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double 
     h = std::min(max_step, h * std::clamp(grow, 0.1, 5.0));
   }
   if (steps_out) *steps_out += steps;
-  return elastic_tendon_fiber(m, w.length(tend), w.speed(tend), y[0], y[1]).tendon_force;
+  const double v_end = std::isnan(w.force_speed) ? w.speed(tend) : w.force_speed;
+  return elastic_tendon_fiber(m, w.length(tend), v_end, y[0], y[1]).tendon_force;
 }
 
 double brent_root(const std::function<double(double)>& f, double ax, double bx, double tol, int* evaluations) {
@@ -462,18 +463,21 @@ struct Runner {
     }
   }
 
-  // musculotendon lengths and lengthening speeds at (q, u)
-  void muscle_lengths(const Eigen::VectorXd& q, const Eigen::VectorXd& u, Eigen::VectorXd& L, Eigen::VectorXd& V) {
+  // musculotendon lengths and lengthening speeds at (q, u) (and at (q, u2) into V2 when given)
+  void muscle_lengths(const Eigen::VectorXd& q, const Eigen::VectorXd& u, Eigen::VectorXd& L, Eigen::VectorXd& V,
+                      const Eigen::VectorXd* u2 = nullptr, Eigen::VectorXd* V2 = nullptr) {
     forward_kinematics(model, ws, q);
     compute_ground_subspaces(model, ws, q);
     L.resize(nm);
     V.resize(nm);
+    if (V2) V2->resize(nm);
     for (int k = 0; k < nm; ++k) {
       const Force& f = model.forces[so.actuators[actuator_of_muscle[k]]];
       compute_path(model, ws, q, f.path, path);
       path_length_gradient(model, ws, q, f.path, path, col);
       L[k] = path.length;
       V[k] = col.dot(u);
+      if (u2 && V2) (*V2)[k] = col.dot(*u2);
     }
   }
 
@@ -516,11 +520,16 @@ struct Runner {
     const Eigen::VectorXd q = y.head(nq), u = y.segment(nq, nq);
     W.q1 = qd1 + (q - qd0);
     W.u1 = ud1 + (u - ud0);
-    Eigen::VectorXd L0, V0, L1, V1;
-    muscle_lengths(q, u, L0, V0);
-    muscle_lengths(W.q1, W.u1, L1, V1);
+    // the lengths along q_exp(t') + δq: their rate is ∂L/∂q · q̇_exp(t') (δq is constant); the
+    // predictor state's speed at t1, q̇_exp(t1) + δq̇, only for a rigid tendon's force
+    Eigen::VectorXd L0, V0, L1, V1, Vs;
+    muscle_lengths(q, ud0, L0, V0);
+    muscle_lengths(W.q1, ud1, L1, V1, &W.u1, &Vs);
     W.mw.resize(nm);
-    for (int k = 0; k < nm; ++k) W.mw[k] = {W.t0, W.t1, L0[k], V0[k], L1[k], V1[k]};
+    for (int k = 0; k < nm; ++k) {
+      W.mw[k] = {W.t0, W.t1, L0[k], V0[k], L1[k], V1[k]};
+      W.mw[k].force_speed = Vs[k];
+    }
     return W;
   }
 

@@ -5,7 +5,14 @@
 //
 // Per window [t, t + T] (T = cmc_time_window), from the simulated state (q, q̇, muscle states):
 //  1. corrections δq = q − q_exp(t), δq̇ = q̇ − q̇_exp(t); the kinematics the window's actuator
-//     predictor follows are q_exp(t') + δq, q̇_exp(t') + δq̇ (CMCActuatorSubsystem);
+//     predictor follows are q_exp(t') + δq, q̇_exp(t') + δq̇ (CMCActuatorSubsystem). The
+//     musculotendon lengths along that path are L(q_exp(t') + δq), whose rate is
+//     ∂L/∂q · q̇_exp(t'): the corrections are constant, so δq̇ does not move the path (it enters
+//     only the speeds of the predictor's state: a rigid tendon's force-velocity at t + T, and
+//     the static optimization's velocity terms). Taking ∂L/∂q · (q̇_exp + δq̇) as the rate bends
+//     the predicted lengths inside the window by up to ~0.1 T ∂L/∂q · δq̇, which a stiff tendon
+//     turns into newtons of predicted force; the 0.01 s windows' alternating controls amplify
+//     that (the gait10dof18musc walk's ankle muscles co-contracted from 0.73 s);
 //  2. desired accelerations of every tracked coordinate (CMC_Joint::computeDesiredAccelerations)
 //       q̈* = ka q̈_exp(t + T) + kv (q̇_exp(t) − q̇(t)) + kp (q_exp(t) − q(t));
 //  3. force bounds: each actuator's force at t + T under its minimum and maximum control held
@@ -38,6 +45,7 @@
 // wall-clock budget ends a run the same way.
 #include <Eigen/Core>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -167,6 +175,10 @@ CmcResult run_computed_muscle_control(const CmcProblem& problem, const CmcOption
 /// Returns the tendon force at t1 (N). A rigid-tendon Millard muscle keeps y[1] unchanged.
 struct MuscleWindow {
   double t0 = 0, t1 = 0, l0 = 0, v0 = 0, l1 = 0, v1 = 0;
+  /// The lengthening speed of the state the force at t1 is read from, when it is not the
+  /// path's rate v1 (CMC's predictor: ∂L/∂q · (q̇_exp + δq̇)); only a rigid tendon's
+  /// force-velocity uses it. NaN: v1.
+  double force_speed = std::numeric_limits<double>::quiet_NaN();
   double length(double t) const;
   double speed(double t) const;  ///< d length / dt
 };

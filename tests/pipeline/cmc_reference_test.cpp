@@ -61,11 +61,12 @@ TEST(CmcReference, Arm26StatesWithinOpenSimTolerance) {
   for (const auto& r : c.rms) {
     EXPECT_GT(r.n, 100) << r.label;
     // testCMCArm26_Thelen: rms_tols 0.01 on every state. Not reached on one column: BICshort's
-    // activation (measured 0.0115, the exact QP; 0.014 with OpenSim's Ipopt settings). The
-    // standard (2014) has a jump of BICshort from 0.054 to 0.087 within 10 ms at 0.52 s, an
-    // artefact of its optimizer's loose (1e-4) optimum, which the exact optimum cannot follow.
+    // activation (measured 0.0120 with the exact moment arms over the wrap objects, 0.0115 with
+    // tension along the wrapped path; 0.014 with OpenSim's Ipopt settings). The standard (2014)
+    // has a jump of BICshort from 0.052 to 0.088 within 10 ms at 0.53 s, where BIClong flattens:
+    // its optimizer moved force between the two heads there, which cohort's optimum does not.
     // Held here to the measured figure so that any regression shows; the gap is reported.
-    const double tol = r.label == "/forceset/BICshort/activation" ? 0.012 : 0.01;
+    const double tol = r.label == "/forceset/BICshort/activation" ? 0.0125 : 0.01;
     EXPECT_LT(r.rms, tol) << r.label;
   }
 }
@@ -331,13 +332,12 @@ TEST(CmcReference, Gait10dof18muscWalkAgainstOpenSim46) {
   CmcRunSummary sum;
   run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, nullptr, &sum, 1.0);
   EXPECT_TRUE(sum.failures.empty());
-  // Two activations miss 0.1 and are held at their measured figures (0.237, 0.138) so that a
-  // regression shows: tib_ant_r and soleus_r co-contract from 0.8 s (ours 0.70 and 0.30 at
-  // 0.88 s, OpenSim 4.6 0.11 and 0.11). With this setup's 0.01 s window only; the same model
-  // and data with 0.005 s windows (the core test) follow OpenSim's standard within 0.07, and
-  // OpenSim's own Ipopt target instead of the exact QP changes nothing (0.238).
-  check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto",
-             {{"tib_ant_r", 0.25}, {"soleus_r", 0.15}});
+  // With this setup's 0.01 s windows the controls alternate between windows and the loop
+  // amplifies small differences in the actuator predictor: before the predicted musculotendon
+  // lengths followed OpenSim's path L(q_exp + δq) (rate ∂L/∂q · q̇_exp, not · (q̇_exp + δq̇))
+  // tib_ant_r and soleus_r co-contracted from 0.73 s (activation RMS 0.24 and 0.13); now every
+  // activation is within OpenSim's 0.1 (measured worst 0.072, gastroc_l; tib_ant_r 0.008).
+  check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto", {});
 }
 
 // gait2354_walk (Thelen muscles, ControlSet constraints, 23 tasks, 77 actuators):

@@ -1,7 +1,7 @@
 // Computed muscle control pieces: activation dynamics and its inversion against the closed-form
 // solution of the first-order ODE, the elastic-tendon Thelen muscle (tendon curve identities,
-// finite differences, equilibrium), the root solver and the CVODE integrator on analytic
-// problems.
+// finite differences, equilibrium), which speed the predictor's force at the window's end takes,
+// the root solver and the CVODE integrator on analytic problems.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -110,6 +110,47 @@ TEST(CmcMuscle, FiberVelocityInvertsForceVelocity) {
       const double v = thelen_norm_fiber_velocity(m, a, fal, a * fal * fv);
       EXPECT_NEAR(thelen_fv_inverse(m, a, fal, v), fv, 1e-5) << a << " " << fv;
     }
+}
+
+// CMC's predictor follows the lengths L(q_exp(t') + δq), whose rate is ∂L/∂q · q̇_exp, while its
+// state's speeds carry the correction δq̇: the force at t1 takes MuscleWindow::force_speed,
+// which only a rigid tendon's force-velocity reads.
+TEST(CmcPredictor, ForceSpeedEntersOnlyTheRigidTendonForce) {
+  Force f;
+  f.type = "Millard2012EquilibriumMuscle";
+  f.name = "test";
+  f.category = Force::Category::Muscle;
+  f.max_isometric_force = 1000;
+  f.optimal_fiber_length = 0.1;
+  f.tendon_slack_length = 0.2;
+  f.pennation_angle_at_optimal = 0.1;
+  f.max_contraction_velocity = 10;
+  MuscleModel rigid = millard_finalized(muscle_model(f));
+  rigid.ignore_tendon_compliance = true;
+  const double lmt = 0.3, v_path = 0.05, v_state = -0.2;
+  MuscleWindow w{0.0, 0.01, lmt - 0.01 * v_path, v_path, lmt, v_path};
+  double y[2] = {0.3, 0};
+  const double f_path = predict_muscle_force(rigid, w, 0.6, y, 1e-9, 1e-3);
+  const double a1 = y[0];
+  // the force at t1 is the rigid-tendon force at (L(t1), force_speed, a(t1))
+  w.force_speed = v_state;
+  double z[2] = {0.3, 0};
+  const double f_state = predict_muscle_force(rigid, w, 0.6, z, 1e-9, 1e-3);
+  EXPECT_EQ(z[0], a1);  // activation does not depend on the lengths
+  EXPECT_NEAR(f_state, elastic_tendon_fiber(rigid, lmt, v_state, a1, 0).tendon_force, 1e-9);
+  EXPECT_NEAR(f_path, elastic_tendon_fiber(rigid, lmt, v_path, a1, 0).tendon_force, 1e-9);
+  // shortening lowers the force-velocity multiplier, lengthening raises it
+  EXPECT_LT(f_state, f_path - 1.0);
+  // an elastic tendon's force is the tendon curve's at the lengths: force_speed does not enter
+  const MuscleModel elastic = millard_finalized(muscle_model(f));
+  const double l0 = equilibrium_fiber_length(elastic, lmt - 0.01 * v_path, 0.3);
+  MuscleWindow we{0.0, 0.01, lmt - 0.01 * v_path, v_path, lmt, v_path};
+  double e1[2] = {0.3, l0}, e2[2] = {0.3, l0};
+  const double fe1 = predict_muscle_force(elastic, we, 0.6, e1, 1e-9, 1e-3);
+  we.force_speed = v_state;
+  const double fe2 = predict_muscle_force(elastic, we, 0.6, e2, 1e-9, 1e-3);
+  EXPECT_EQ(fe1, fe2);
+  EXPECT_GT(fe1, 0);
 }
 
 TEST(CmcRoot, BrentFindsRootWithinTolerance) {
