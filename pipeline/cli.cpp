@@ -147,6 +147,10 @@ int run_cli(int argc, char** argv) {
   run_tool_cmd->add_option("SETUP", setup_path, "the setup file (.xml)")->required();
   run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
   run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
+  run_tool_cmd->add_flag("--opensim-ipopt", rt.so_opensim_ipopt,
+                         "static optimization: solve each frame with OpenSim's own Ipopt problem and settings (its results to "
+                         "its regression tolerances, about 10 ms per frame) instead of the central path at the setup's "
+                         "optimizer_convergence_criterion (tens of microseconds)");
 
   // the batch service (DESIGN.md §4)
   std::string manifest_path, db_arg, shard_arg;

@@ -7,6 +7,10 @@
 // - the rows are those of the processed storage from findIndex(initial_time) to
 //   findIndex(final_time); StaticOptimization records the first (begin), the last (end) and
 //   every row in between whose storage index is a multiple of step_interval (step);
+// - each frame's solution is where OpenSim's Ipopt stops under the setup's
+//   optimizer_convergence_criterion and optimizer_max_iterations, not the exact optimum: by
+//   OpenSim's own Ipopt problem and settings, or by the central path at μ = criterion / 11
+//   (SoSolve; solvers/static_optimization.hpp);
 // - force_set_files appended (a force whose name the model already has is kept once) or, with
 //   replace_force_set, replacing the model's actuators;
 // - outputs `<name>_StaticOptimization_activation.sto` (one column per actuator, ForceSet order)
@@ -160,11 +164,12 @@ Model with_coordinate_actuators_only(const Model& in) {
 }  // namespace
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt) {
-  return run_static_optimization_tool(setup, opt, nullptr, nullptr);
+  return run_static_optimization_tool(setup, opt, nullptr, nullptr,
+                                      opt.so_opensim_ipopt ? SoSolve::OpenSimIpopt : SoSolve::CentralPath);
 }
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt, const MuscleKind* as,
-                                           StaticOptimizationRunSummary* summary) {
+                                           StaticOptimizationRunSummary* summary, SoSolve how) {
   RunToolReport rep;
   rep.tool = setup.tool();
   const SoSetup s = read_so_setup(setup);
@@ -271,9 +276,18 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
     loads = external_load_series(model, el, time, q);
   }
 
-  const StaticOptimizationModel so = make_static_optimization_model(model, s.use_muscle_physiology, as);
+  StaticOptimizationModel so = make_static_optimization_model(model, s.use_muscle_physiology, as);
   StaticOptimizationOptions so_opt;
   so_opt.activation_exponent = s.activation_exponent;
+  // stop where OpenSim's Ipopt stops (solvers/static_optimization.hpp), not at the optimum
+  if (how == SoSolve::OpenSimIpopt && s.convergence > 0 && s.max_iterations >= 1) {
+    so_opt.method = StaticOptimizationOptions::Method::OpenSimIpopt;
+    so_opt.tolerance = s.convergence;
+    so_opt.max_iterations = s.max_iterations;
+    so.with_mass_matrix = true;
+  } else {
+    so_opt.opensim_convergence_criterion = s.convergence > 0 ? s.convergence : 0;
+  }
   StaticOptimizationSolver solver(so_opt);
   Workspace ws(model);
   StaticOptimizationFrame frame;

@@ -18,15 +18,31 @@ struct StaticOptimizationRunSummary {
   int max_iterations = 0;         ///< most solver iterations in a frame
 };
 
+/// How each frame is solved (solvers/static_optimization.hpp).
+enum class SoSolve {
+  /// OpenSim's own Ipopt problem and settings (Method::OpenSimIpopt): OpenSim's results within
+  /// its regression tolerances on every standard; about 12 ms per frame (Ipopt's set-up per
+  /// solve).
+  OpenSimIpopt,
+  /// The optimum (the dense QP for p = 2, else Ipopt) moved to the central path at
+  /// μ = optimizer_convergence_criterion / 11, where OpenSim's Ipopt stops when it runs down to
+  /// its smallest barrier parameter; tens of microseconds per frame. `cohort run-tool` and the
+  /// trial chain (whose files must equal run-tool's on the setup they leave).
+  CentralPath,
+};
+
 /// Runs the setup: coordinates (degrees -> radians), padding + low-pass when a cutoff is given,
 /// q̇ and q̈ as AnalyzeTool derives them, force_set_files appended or replacing the model's
 /// actuators, external loads, the frames AnalyzeTool records (the first and last row of the
 /// initial_time..final_time range and every row whose index is a multiple of step_interval),
 /// and writes `<name>_StaticOptimization_activation.sto` and `<name>_StaticOptimization_force.sto`
 /// in the results directory. `as`, when given, re-types every muscle (OpenSim's
-/// testStaticOptimization runs arm26 as Millard2012EquilibriumMuscle that way).
+/// testStaticOptimization runs arm26 as Millard2012EquilibriumMuscle that way). The first form
+/// (`cohort run-tool`) solves by SoSolve::CentralPath, or OpenSimIpopt with
+/// options.so_opensim_ipopt (`--opensim-ipopt`); the second as `how` says.
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options);
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options,
-                                           const MuscleKind* as, StaticOptimizationRunSummary* summary);
+                                           const MuscleKind* as, StaticOptimizationRunSummary* summary,
+                                           SoSolve how = SoSolve::CentralPath);
 
 }  // namespace cohort

@@ -12,6 +12,9 @@ struct RunToolOptions {
   std::string out_dir;  ///< "" to write where the setup says
   std::string model;    ///< "" to use the setup's model_file
   std::ostream* log = nullptr;  ///< progress and warnings (nullptr: silent)
+  /// AnalyzeTool's static optimization: each frame by OpenSim's own Ipopt problem and settings
+  /// (SoSolve::OpenSimIpopt) instead of the central path at the setup's convergence criterion
+  bool so_opensim_ipopt = false;
 };
 
 /// What a run produced.

@@ -31,6 +31,7 @@ std::string StaticOptimizationOptions::validate() const {
   if (max_iterations < 1) return "max_iterations must be >= 1";
   if (method == Method::DenseQP && activation_exponent != 2) return "the dense QP solves activation_exponent = 2 only";
   if (!(feasibility_tolerance > 0)) return "feasibility_tolerance must be > 0";
+  if (!(opensim_convergence_criterion >= 0)) return "opensim_convergence_criterion must be >= 0";
   return "";
 }
 
@@ -115,6 +116,66 @@ Bool ipopt_eval_h(Index n, Number* x, Bool, Number obj_factor, Index, Number*, B
   return TRUE;
 }
 
+// OpenSim's form (Method::OpenSimIpopt): c(x) = b_acc − A_acc x, the Jacobian −A_acc; the
+// Hessian is Ipopt's limited-memory approximation (no eval_h)
+struct OpenSimFrame {
+  const Eigen::MatrixXd* A = nullptr;  // A_acc = M_r⁻¹ A
+  const Eigen::VectorXd* b = nullptr;  // b_acc = M_r⁻¹ b
+  double p = 2;
+  int iterations = 0;
+};
+
+Bool opensim_eval_f(Index n, Number* x, Bool, Number* f, UserDataPtr user) {
+  const OpenSimFrame& F = *static_cast<OpenSimFrame*>(user);
+  double sum = 0;
+  for (Index i = 0; i < n; ++i) sum += std::pow(std::abs(x[i]), F.p);
+  *f = sum;
+  return TRUE;
+}
+
+Bool opensim_eval_grad_f(Index n, Number* x, Bool, Number* g, UserDataPtr user) {
+  const OpenSimFrame& F = *static_cast<OpenSimFrame*>(user);
+  for (Index i = 0; i < n; ++i) {
+    const double a = F.p * std::pow(std::abs(x[i]), F.p - 1);
+    g[i] = x[i] < 0 ? -a : a;
+  }
+  return TRUE;
+}
+
+Bool opensim_eval_g(Index n, Number* x, Bool, Index m, Number* g, UserDataPtr user) {
+  const OpenSimFrame& F = *static_cast<OpenSimFrame*>(user);
+  const Eigen::Map<const Eigen::VectorXd> xv(x, n);
+  Eigen::Map<Eigen::VectorXd> gv(g, m);
+  gv = *F.b;
+  gv.noalias() -= *F.A * xv;
+  return TRUE;
+}
+
+Bool opensim_eval_jac_g(Index n, Number*, Bool, Index m, Index, Index* iRow, Index* jCol, Number* values,
+                        UserDataPtr user) {
+  const OpenSimFrame& F = *static_cast<OpenSimFrame*>(user);
+  Index k = 0;
+  for (Index i = 0; i < m; ++i)
+    for (Index j = 0; j < n; ++j, ++k) {
+      if (values) values[k] = -(*F.A)(i, j);
+      else {
+        iRow[k] = i;
+        jCol[k] = j;
+      }
+    }
+  return TRUE;
+}
+
+Bool opensim_eval_h(Index, Number*, Bool, Number, Index, Number*, Bool, Index, Index*, Index*, Number*, UserDataPtr) {
+  return FALSE;  // not called: limited-memory Hessian
+}
+
+Bool opensim_intermediate(Index alg_mod, Index iter_count, Number, Number, Number, Number, Number, Number, Number,
+                          Number, Index, UserDataPtr user) {
+  static_cast<OpenSimFrame*>(user)->iterations = alg_mod == 1 ? iter_count - 1 : iter_count;
+  return TRUE;
+}
+
 // records the iteration count as Ipopt's statistics give it: the last call is the final
 // iterate's convergence check; inside the restoration phase (alg_mod 1) Ipopt numbers the
 // iterations one ahead of the count it reports when the solve ends there
@@ -169,6 +230,13 @@ struct StaticOptimizationSolver::Impl {
   Eigen::Index ipopt_m = -1;
   Eigen::VectorXd last;
   Eigen::VectorXd lambda;  // the QP's last dual solution
+  // Method::OpenSimIpopt: its own Ipopt problem (no Hessian; kept while the size and bounds
+  // stay: the same iterates as a new one, checked bit for bit), the frame's acceleration form
+  IpoptProblem opensim = nullptr;
+  Eigen::VectorXd opensim_lower, opensim_upper;
+  Eigen::Index opensim_m = -1;
+  Eigen::MatrixXd A_acc;
+  Eigen::VectorXd b_acc;
 };
 
 StaticOptimizationSolver::StaticOptimizationSolver(const StaticOptimizationOptions& options)
@@ -178,14 +246,31 @@ StaticOptimizationSolver::StaticOptimizationSolver(const StaticOptimizationOptio
 }
 
 StaticOptimizationSolver::~StaticOptimizationSolver() {
-  if (impl_ && impl_->ipopt) {
+  if (impl_ && (impl_->ipopt || impl_->opensim)) {
     std::lock_guard<std::mutex> lock(ipopt_mutex());
-    ipopt_library().free(impl_->ipopt);
+    if (impl_->ipopt) ipopt_library().free(impl_->ipopt);
+    if (impl_->opensim) ipopt_library().free(impl_->opensim);
   }
 }
 
 StaticOptimizationFrameResult StaticOptimizationSolver::solve(const StaticOptimizationProblem& P,
-                                                              const Eigen::VectorXd& x0_in) {
+                                                              const Eigen::VectorXd& x0) {
+  if (options_.method == StaticOptimizationOptions::Method::OpenSimIpopt) return solve_opensim_ipopt(P);
+  StaticOptimizationFrameResult r = solve_optimum(P, x0);
+  if (!(options_.opensim_convergence_criterion > 0) || !r.ok()) return r;
+  // OpenSim's stopping point: the central path at Ipopt's smallest barrier parameter, from the
+  // optimum (when Newton's method does not settle there, which has not been seen, the optimum)
+  const double mu = options_.opensim_convergence_criterion / 11;
+  StaticOptimizationFrameResult c =
+      solve_static_optimization_barrier(P, options_.activation_exponent, mu, r.x, options_.feasibility_tolerance, 50);
+  if (!c.ok()) return r;
+  c.iterations += r.iterations;
+  impl_->last = c.x;
+  return c;
+}
+
+StaticOptimizationFrameResult StaticOptimizationSolver::solve_optimum(const StaticOptimizationProblem& P,
+                                                                      const Eigen::VectorXd& x0_in) {
   const bool qp = options_.method == StaticOptimizationOptions::Method::DenseQP ||
                   (options_.method == StaticOptimizationOptions::Method::Auto && options_.activation_exponent == 2);
   if (qp) {
@@ -262,6 +347,234 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve(const StaticOptimi
   }
   fill_violation(P, r, options_.feasibility_tolerance);
   impl_->last = r.x;
+  return r;
+}
+
+StaticOptimizationFrameResult StaticOptimizationSolver::solve_opensim_ipopt(const StaticOptimizationProblem& P) {
+  Impl& I = *impl_;
+  const Eigen::Index n = P.A.cols(), m = P.A.rows();
+  if (P.mass.rows() != m || P.mass.cols() != m)
+    throw std::invalid_argument("static optimization (OpenSimIpopt): the problem has no mass matrix of its rows");
+  // the accelerations of unit controls (OpenSim's constraint matrix, prepareToOptimize) and the
+  // target less the accelerations at zero control
+  const Eigen::LLT<Eigen::MatrixXd> llt(P.mass);
+  I.A_acc = llt.solve(P.A);
+  I.b_acc = llt.solve(P.b);
+  Eigen::VectorXd xl(n), xu(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    xl[i] = std::isfinite(P.lower[i]) ? P.lower[i] : -kIpoptInf;
+    xu[i] = std::isfinite(P.upper[i]) ? P.upper[i] : kIpoptInf;
+  }
+  OpenSimFrame frame{&I.A_acc, &I.b_acc, options_.activation_exponent, 0};
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(n);  // StaticOptimization::record: "initial guess to zeros"
+  double objective = 0;
+  ApplicationReturnStatus st;
+  {
+    std::lock_guard<std::mutex> lock(ipopt_mutex());
+    const IpoptLibrary& ip = ipopt_library();
+    if (I.opensim && (I.opensim_m != m || I.opensim_lower.size() != n || I.opensim_lower != xl || I.opensim_upper != xu)) {
+      ip.free(I.opensim);
+      I.opensim = nullptr;
+    }
+    if (!I.opensim) {
+      Eigen::VectorXd zeros = Eigen::VectorXd::Zero(m);
+      I.opensim = ip.create(static_cast<Index>(n), xl.data(), xu.data(), static_cast<Index>(m), zeros.data(), zeros.data(),
+                            static_cast<Index>(n * m), 0, 0, opensim_eval_f, opensim_eval_g, opensim_eval_grad_f,
+                            opensim_eval_jac_g, opensim_eval_h);
+      if (!I.opensim) throw std::runtime_error("static optimization: Ipopt could not create the problem");
+      I.opensim_m = m;
+      I.opensim_lower = xl;
+      I.opensim_upper = xu;
+      auto str = [&](const char* k, const char* v) { ip.str_option(I.opensim, const_cast<char*>(k), const_cast<char*>(v)); };
+      auto num = [&](const char* k, double v) { ip.num_option(I.opensim, const_cast<char*>(k), v); };
+      auto integer = [&](const char* k, int v) { ip.int_option(I.opensim, const_cast<char*>(k), v); };
+      // SimTK::InteriorPointOptimizer::optimize with StaticOptimization::record's settings
+      const double conv = options_.tolerance, constr = 1e-4;  // constraintTolerance: SimTK's default
+      num("tol", conv);
+      num("dual_inf_tol", conv);
+      num("constr_viol_tol", constr);
+      num("compl_inf_tol", conv);
+      num("acceptable_tol", conv);
+      num("acceptable_dual_inf_tol", conv);
+      num("acceptable_constr_viol_tol", constr);
+      num("acceptable_compl_inf_tol", conv);
+      integer("max_iter", options_.max_iterations);
+      str("mu_strategy", "adaptive");
+      str("hessian_approximation", "limited-memory");
+      integer("limited_memory_max_history", 500);
+      integer("print_level", 0);
+      str("sb", "yes");
+      num("obj_scaling_factor", 1);
+      num("nlp_scaling_max_gradient", 1);
+      ip.intermediate(I.opensim, opensim_intermediate);
+    }
+    st = ip.solve(I.opensim, x.data(), nullptr, &objective, nullptr, nullptr, nullptr, &frame);
+  }
+  StaticOptimizationFrameResult r;
+  r.x = x;
+  r.objective = objective;
+  r.iterations = frame.iterations;
+  if (st == Solve_Succeeded || st == Solved_To_Acceptable_Level) {
+    r.status = StaticOptimizationFrameResult::Status::Success;
+  } else if (st == Maximum_Iterations_Exceeded) {
+    // OpenSim records this iterate all the same (after a warning)
+    r.status = StaticOptimizationFrameResult::Status::MaxIterations;
+    r.message = "Ipopt stopped at its iteration limit";
+  } else if (st == Infeasible_Problem_Detected) {
+    r.status = StaticOptimizationFrameResult::Status::Infeasible;
+    r.message = "Ipopt: the problem is locally infeasible";
+  } else {
+    r.status = StaticOptimizationFrameResult::Status::Failure;
+    r.message = "Ipopt returned status " + std::to_string(static_cast<int>(st));
+  }
+  // the violation in generalized forces, as the other methods report it; the status is Ipopt's
+  fill_violation(P, r, std::numeric_limits<double>::infinity());
+  I.last = r.x;
+  return r;
+}
+
+StaticOptimizationFrameResult solve_static_optimization_barrier(const StaticOptimizationProblem& P, double p, double mu,
+                                                               const Eigen::VectorXd& x_start, double feas_tol,
+                                                               int max_iterations) {
+  // minimise φ(x) = Σ|x_j|^p − μ Σ [log(x_j − l_j) + log(u_j − x_j)] (finite bounds, relaxed as
+  // Ipopt relaxes them: bound_relax_factor 1e-8) s.t. A x = b, by Newton's method on the KKT
+  // system from an infeasible start: H dx + Aᵀν⁺ = −∇φ, A dx = b − A x (H diagonal, so ν⁺ from
+  // the m × m system A H⁻¹ Aᵀ), a fraction-to-the-boundary rule and backtracking on the KKT
+  // residual; the rows are scaled to unit max-norm first (the solution does not depend on it)
+  const Eigen::Index n = P.A.cols(), m = P.A.rows();
+  Eigen::VectorXd rs(m);
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const double w = P.A.row(i).lpNorm<Eigen::Infinity>();
+    rs[i] = w > 0 ? 1 / w : 1;
+  }
+  const Eigen::MatrixXd A = rs.asDiagonal() * P.A;
+  const Eigen::VectorXd b = rs.cwiseProduct(P.b);
+  Eigen::VectorXd lo(n), hi(n);
+  Eigen::Array<bool, Eigen::Dynamic, 1> has_lo(n), has_hi(n);
+  for (Eigen::Index j = 0; j < n; ++j) {
+    has_lo[j] = std::isfinite(P.lower[j]);
+    has_hi[j] = std::isfinite(P.upper[j]);
+    lo[j] = has_lo[j] ? P.lower[j] - 1e-8 * std::max(1.0, std::abs(P.lower[j])) : 0;
+    hi[j] = has_hi[j] ? P.upper[j] + 1e-8 * std::max(1.0, std::abs(P.upper[j])) : 0;
+  }
+  Eigen::VectorXd x = x_start.size() == n ? x_start : Eigen::VectorXd::Zero(n);
+  Eigen::VectorXd nu = Eigen::VectorXd::Zero(m), g(n), h(n), dx(n), nu_new(m), xt(n), nut(m);
+  // the start strictly inside the bounds, where the central path passes near the optimum: a
+  // variable that x_start has at a bound (or close to one) goes to the distance below, z its
+  // bound multiplier estimated from the variables inside (least squares on ∇f + Aᵀν = 0 over
+  // them)
+  {
+    std::vector<Eigen::Index> inside;
+    Eigen::Array<int, Eigen::Dynamic, 1> at(n);  // -1 lower, +1 upper, 0 inside
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double tol = 1e-7 * std::max(1.0, std::abs(x[j]));
+      at[j] = has_lo[j] && x[j] <= P.lower[j] + tol ? -1 : has_hi[j] && x[j] >= P.upper[j] - tol ? 1 : 0;
+      if (!at[j]) inside.push_back(j);
+    }
+    Eigen::VectorXd z = Eigen::VectorXd::Zero(n);
+    if (!inside.empty() && inside.size() < static_cast<std::size_t>(n)) {
+      Eigen::MatrixXd AF(m, static_cast<Eigen::Index>(inside.size()));
+      Eigen::VectorXd gF(static_cast<Eigen::Index>(inside.size()));
+      for (std::size_t k = 0; k < inside.size(); ++k) {
+        const Eigen::Index j = inside[k];
+        AF.col(static_cast<Eigen::Index>(k)) = A.col(j);
+        gF[static_cast<Eigen::Index>(k)] = p * std::pow(std::abs(x[j]), p - 1) * (x[j] < 0 ? -1 : 1);
+      }
+      Eigen::MatrixXd N = AF * AF.transpose();
+      N.diagonal().array() += 1e-12 * std::max(N.diagonal().maxCoeff(), 1e-300);
+      nu = N.ldlt().solve(-(AF * gF));
+      if (!nu.allFinite()) nu.setZero();
+      for (Eigen::Index j = 0; j < n; ++j)
+        if (at[j]) z[j] = std::abs(p * std::pow(std::abs(x[j]), p - 1) * (x[j] < 0 ? -1 : 1) + A.col(j).dot(nu));
+    }
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double width = has_lo[j] && has_hi[j] ? hi[j] - lo[j] : std::numeric_limits<double>::infinity();
+      const double cap = std::min(0.5 * width, 1e-2 * std::max(1.0, std::isfinite(width) ? width : 1.0));
+      // the distance d to the bound where the central path runs with the other variables held:
+      // h d + z = μ / d (h the objective's curvature), d = μ / z for a large multiplier z and
+      // √(μ / h) for a vanishing one (inside: z = 0)
+      const double h = p * (p - 1) * (p == 2 ? 1.0 : std::pow(std::abs(x[j]), p - 2));
+      const double zj = at[j] ? z[j] : 0.0;
+      const double push = h > 1e-12 ? (std::sqrt(zj * zj + 4 * h * mu) - zj) / (2 * h) : (zj > 0 ? mu / zj : cap);
+      const double inner = std::min(cap, std::max(push, 1e-3 * mu));
+      if (has_lo[j]) x[j] = std::max(x[j], lo[j] + inner);
+      if (has_hi[j]) x[j] = std::min(x[j], hi[j] - inner);
+    }
+  }
+  auto gradient = [&](const Eigen::VectorXd& xv, Eigen::VectorXd& gv, Eigen::VectorXd* hv) {
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double a = std::abs(xv[j]);
+      double gj = p * std::pow(a, p - 1) * (xv[j] < 0 ? -1 : 1);
+      double hj = p * (p - 1) * (p == 2 ? 1.0 : std::pow(a, p - 2));
+      if (has_lo[j]) {
+        const double s = xv[j] - lo[j];
+        gj -= mu / s;
+        hj += mu / (s * s);
+      }
+      if (has_hi[j]) {
+        const double s = hi[j] - xv[j];
+        gj += mu / s;
+        hj += mu / (s * s);
+      }
+      gv[j] = gj;
+      if (hv) (*hv)[j] = std::max(hj, 1e-12);
+    }
+  };
+  auto residual = [&](const Eigen::VectorXd& xv, const Eigen::VectorXd& nv) {
+    Eigen::VectorXd gv(n);
+    gradient(xv, gv, nullptr);
+    const Eigen::VectorXd rd = gv + A.transpose() * nv;
+    const Eigen::VectorXd rp = A * xv - b;
+    return std::sqrt(rd.squaredNorm() + rp.squaredNorm());
+  };
+  StaticOptimizationFrameResult r;
+  int it = 0;
+  bool converged = false;
+  for (; it < max_iterations; ++it) {
+    gradient(x, g, &h);
+    const Eigen::VectorXd hinv = h.cwiseInverse();
+    const Eigen::VectorXd rp = A * x - b;
+    const Eigen::MatrixXd S = A * hinv.asDiagonal() * A.transpose();
+    // S ν⁺ = rp − A H⁻¹ g  (from A dx = −rp with dx = −H⁻¹(g + Aᵀν⁺))
+    nu_new = S.ldlt().solve(rp - A * hinv.cwiseProduct(g));
+    dx = -hinv.cwiseProduct(g + A.transpose() * nu_new);
+    if (!dx.allFinite() || !nu_new.allFinite()) break;
+    // converged after this step: it is below 1e-7 of the iterate's distance to its bounds (the
+    // next would be below 1e-14: Newton's quadratic convergence)
+    double rel = 0;
+    for (Eigen::Index j = 0; j < n; ++j) {
+      double scale = 1;
+      if (has_lo[j]) scale = std::min(scale, x[j] - lo[j]);
+      if (has_hi[j]) scale = std::min(scale, hi[j] - x[j]);
+      rel = std::max(rel, std::abs(dx[j]) / scale);
+    }
+    // fraction to the boundary
+    double alpha = 1;
+    for (Eigen::Index j = 0; j < n; ++j) {
+      if (has_lo[j] && dx[j] < 0) alpha = std::min(alpha, -0.995 * (x[j] - lo[j]) / dx[j]);
+      if (has_hi[j] && dx[j] > 0) alpha = std::min(alpha, 0.995 * (hi[j] - x[j]) / dx[j]);
+    }
+    const double r0 = residual(x, nu);
+    for (int k = 0; k < 40; ++k, alpha *= 0.5) {
+      xt = x + alpha * dx;
+      nut = nu + alpha * (nu_new - nu);
+      if (residual(xt, nut) <= (1 - 1e-4 * alpha) * r0 || k == 39) break;
+    }
+    x = xt;
+    nu = nut;
+    if (rel < 1e-7 && rp.lpNorm<Eigen::Infinity>() < 1e-13 * std::max(1.0, b.lpNorm<Eigen::Infinity>())) {
+      converged = true;
+      ++it;
+      break;
+    }
+  }
+  r.x = x;
+  r.iterations = it;
+  r.objective = 0;
+  for (Eigen::Index j = 0; j < n; ++j) r.objective += std::pow(std::abs(x[j]), p);
+  r.status = converged ? StaticOptimizationFrameResult::Status::Success : StaticOptimizationFrameResult::Status::MaxIterations;
+  if (!converged) r.message = "the barrier problem's Newton iteration did not settle";
+  fill_violation(P, r, feas_tol);
   return r;
 }
 
@@ -447,6 +760,23 @@ void build_static_optimization_frame(const StaticOptimizationModel& so, Workspac
   Eigen::VectorXd need = tau - tau_passive;
   carried(need);
   for (Eigen::Index r = 0; r < nr; ++r) frame.problem.b[r] = need[so.free_coordinates[r]];
+
+  // the mass matrix reduced to the rows: M_r = Gᵀ M G with G = ∂q̇/∂q̇_rows (1 on a row's own
+  // coordinate, s f'(q_ind) on a dependent of a coupler)
+  if (!so.with_mass_matrix) {
+    frame.problem.mass.resize(0, 0);
+    return;
+  }
+  const Eigen::MatrixXd& M = crba(model, ws, q);
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(nq, nr);
+  std::vector<Eigen::Index> row_of(nq, -1);
+  for (Eigen::Index r = 0; r < nr; ++r) {
+    G(so.free_coordinates[r], r) = 1;
+    row_of[so.free_coordinates[r]] = r;
+  }
+  for (const auto& [d, iw] : carry)
+    if (row_of[iw.first] >= 0) G(d, row_of[iw.first]) += iw.second;
+  frame.problem.mass.noalias() = G.transpose() * M * G;
 }
 
 }  // namespace cohort

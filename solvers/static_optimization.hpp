@@ -22,6 +22,31 @@
 // The solving sits behind StaticOptimizationSolver (Ipopt inside, exact gradients and Hessian;
 // a dense active-set QP for p = 2). A frame without a solution is a status, with the worst
 // violated coordinate and by how much.
+//
+// OpenSim stops short of the optimum. It hands this problem, with the constraints in
+// accelerations (c(x) = q̈_target − q̈(x) = M_r⁻¹ (b − A x), M_r the mass matrix of the rows'
+// coordinates: the same solution), to a fresh SimTK::Optimizer at every frame
+// (StaticOptimization::record, simbody's InteriorPointOptimizer.cpp): Ipopt from x = 0, a
+// limited-memory Hessian (500 pairs), gradient-based scaling with nlp_scaling_max_gradient 1,
+// obj_scaling_factor 1, adaptive μ, tol = dual_inf_tol = compl_inf_tol = acceptable_* =
+// optimizer_convergence_criterion (1e-4 in its setups), constr_viol_tol = 1e-4, max_iter =
+// optimizer_max_iterations; its warm_start option never applies (the optimizer is new). With
+// that tolerance, muscles whose optimum is at a bound stay visibly inside it and strong muscles
+// are newtons off the optimum (gait10dof18musc so_spring: the standard's objective exceeds the
+// optimum of the same problem in every frame, by 4.5e-5 to 3.6e-4, while meeting the
+// constraints to 1e-4 rad/s²). Two ways to land where OpenSim lands:
+// - Method::OpenSimIpopt: that very problem and those settings on Debian's Ipopt (3.11.9) —
+//   every OpenSim standard within its tolerances (so_spring 2.26 N over the whole setup);
+//   about 12 ms per frame, nearly all of it Ipopt's and MUMPS's set-up per solve (getrusage
+//   timers, option tables, MUMPS initialisation), 8 to 11 iterations.
+// - opensim_convergence_criterion > 0 (any method): the optimum moved to the central path at
+//   Ipopt's smallest barrier parameter, mu_min = min(tol, compl_inf_tol)/(barrier_tol_factor +
+//   1) = criterion / 11 (IpAdaptiveMuUpdate.cpp), by Newton's method on the barrier problem;
+//   tens of microseconds. Where OpenSim's Ipopt ran down to mu_min (21 of so_spring's 84
+//   frames within 3% of the standard's objective) it is OpenSim's point; where Ipopt stopped
+//   earlier (0.81-1.07 s, twice to five times that excess) it is closer to the optimum than
+//   OpenSim (so_spring: 4.12 N over the whole setup, 2.74 N on 0.5-0.805 s; at the exact
+//   optimum 5.28 N and 3.91 N).
 #include <Eigen/Core>
 #include <memory>
 #include <string>
@@ -37,6 +62,10 @@ struct StaticOptimizationProblem {
   Eigen::MatrixXd A;             ///< rows: unconstrained coordinates; columns: actuators
   Eigen::VectorXd b;             ///< generalized forces the actuators must produce (N·m or N)
   Eigen::VectorXd lower, upper;  ///< control bounds (±inf allowed)
+  /// The mass matrix of the rows' coordinates (reduced over couplers: A x − b = M_r · the
+  /// acceleration error). Method::OpenSimIpopt only; build_static_optimization_frame fills it
+  /// when StaticOptimizationModel::with_mass_matrix is set.
+  Eigen::MatrixXd mass;
 };
 
 struct StaticOptimizationOptions {
@@ -50,10 +79,20 @@ struct StaticOptimizationOptions {
   int max_iterations = 200;
   /// Which solver: Ipopt for every p; the dense QP only when p = 2. Auto (default) tries the
   /// QP when p = 2 and falls back to Ipopt when it does not settle within 60 iterations.
-  enum class Method { Auto, Ipopt, DenseQP };
+  /// OpenSimIpopt: OpenSim's own problem and Ipopt settings (see the top of this file), with
+  /// `tolerance` as optimizer_convergence_criterion and `max_iterations` as
+  /// optimizer_max_iterations; needs the problem's mass matrix; x0 is ignored (OpenSim starts
+  /// every frame at 0); the status is Ipopt's (its constraint tolerance is 1e-4 in
+  /// accelerations) and feasibility_tolerance is not used.
+  enum class Method { Auto, Ipopt, DenseQP, OpenSimIpopt };
   Method method = Method::Auto;
   /// A frame is infeasible when max |A x - b| exceeds this (N·m or N). Default 1e-6.
   double feasibility_tolerance = 1e-6;
+  /// OpenSim's optimizer_convergence_criterion, to stop where OpenSim's Ipopt stops (see the
+  /// top of this file): > 0 returns the central-path point at barrier parameter criterion / 11
+  /// instead of the optimum. Default 0 (the optimum). Not used by OpenSimIpopt (which stops
+  /// where Ipopt stops).
+  double opensim_convergence_criterion = 0;
   /// Empty when valid, else why not.
   std::string validate() const;
 };
@@ -83,6 +122,8 @@ class StaticOptimizationSolver {
   StaticOptimizationFrameResult solve(const StaticOptimizationProblem& problem, const Eigen::VectorXd& x0 = {});
 
  private:
+  StaticOptimizationFrameResult solve_optimum(const StaticOptimizationProblem& problem, const Eigen::VectorXd& x0);
+  StaticOptimizationFrameResult solve_opensim_ipopt(const StaticOptimizationProblem& problem);
   StaticOptimizationOptions options_;
   struct Impl;
   std::unique_ptr<Impl> impl_;
@@ -96,6 +137,14 @@ StaticOptimizationFrameResult solve_static_optimization_qp(const StaticOptimizat
                                                           double feasibility_tolerance = 1e-6,
                                                           int max_iterations = 500,
                                                           Eigen::VectorXd* lambda = nullptr);
+
+/// The point of the central path at barrier parameter `mu`: minimise Σ|x|^p − μ Σ log(distance
+/// to each finite bound) s.t. A x = b (bounds relaxed by Ipopt's bound_relax_factor, 1e-8), by
+/// Newton's method from `x_start` (pushed inside the bounds). Exposed for tests.
+StaticOptimizationFrameResult solve_static_optimization_barrier(const StaticOptimizationProblem& problem, double p,
+                                                               double mu, const Eigen::VectorXd& x_start,
+                                                               double feasibility_tolerance = 1e-6,
+                                                               int max_iterations = 100);
 
 // ---------------------------------------------------------------------------------------------
 // Building a frame's problem from a model
@@ -117,6 +166,8 @@ struct StaticOptimizationModel {
   /// Coordinates whose accelerations are constrained (the rows of A), in q order.
   std::vector<int> free_coordinates;
   bool use_muscle_physiology = true;
+  /// Fill each frame's mass matrix (for Method::OpenSimIpopt; one CRBA per frame). Default off.
+  bool with_mass_matrix = false;
 };
 
 /// Enabled actuators and passive elements of `model`; muscles as their own kind, or all as `as`

@@ -5,8 +5,13 @@
 //     activation RMS < 0.025, force RMS < 4 N; re-typed as Millard2012EquilibriumMuscle vs the
 //     Millard standards: < 0.04 and < 5 N.
 //   gait10dof18musc_core_tests/so_spring (testModelWithPassiveForces): activations < 0.025,
-//     forces < 3 N (trimmed to 0.5-0.805 s to keep the test short).
+//     forces < 3 N over the whole setup; and the fast path (central path) with its own figures.
 //   arm26_elbow_flex vs OpenSim 4.6 (../opensim46/arm26_elbow_flex/so): activations < 0.025.
+// OpenSim's results are those of an Ipopt stopped at optimizer_convergence_criterion, not the
+// optimum (solvers/static_optimization.hpp). Each case runs with OpenSim's own Ipopt problem and
+// settings (SoSolve::OpenSimIpopt), within OpenSim's tolerances everywhere, and by the fast
+// path that `cohort run-tool` and the trial chain use (SoSolve::CentralPath), within them
+// everywhere but the whole of so_spring (4.12 N; see Gait10dofSpringCentralPath).
 #include <gtest/gtest.h>
 
 #include <pugixml.hpp>
@@ -21,6 +26,7 @@
 #include "model/osim_reader.hpp"
 #include "model/dynamics.hpp"
 #include "pipeline/run_so.hpp"
+#include "pipeline/run_tool.hpp"
 #include "pipeline/sto.hpp"
 #include "tests/test_support.hpp"
 
@@ -84,13 +90,14 @@ struct SoRun {
   StaticOptimizationRunSummary summary;
 };
 
-SoRun run(const std::string& setup_path, const fs::path& out, const MuscleKind* as = nullptr) {
+SoRun run(const std::string& setup_path, const fs::path& out, const MuscleKind* as = nullptr,
+          SoSolve how = SoSolve::CentralPath) {
   RunToolOptions o;
   o.out_dir = out.string();
   if (std::getenv("COHORT_TEST_LOG")) o.log = &std::cerr;
   const SetupFile setup(setup_path);
   SoRun r;
-  const RunToolReport rep = run_static_optimization_tool(setup, o, as, &r.summary);
+  const RunToolReport rep = run_static_optimization_tool(setup, o, as, &r.summary, how);
   EXPECT_EQ(rep.outputs.size(), 2u);
   r.activation = read_sto(rep.outputs[0]);
   r.force = read_sto(rep.outputs[1]);
@@ -116,13 +123,41 @@ TEST(StaticOptimizationReference, Arm26Thelen) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
   const fs::path tmp = test::temp_dir("so_arm26");
+  // as OpenSim solves (0.99 N, 1.79 N) and by the fast path (0.98 N, 1.75 N)
+  for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath})
   for (const char* name : {"arm26", "arm26_bounds"}) {
     const std::string setup = patched(dir / (std::string(name) + "_Setup_StaticOptimization.xml"), {}, tmp);
-    const SoRun r = run(setup, tmp);
+    const SoRun r = run(setup, tmp, nullptr, how);
     EXPECT_EQ(r.summary.failed_frames, 0);
-    check(std::string(name) + " Thelen", r, dir / ("std_Thelen2003Muscle_" + std::string(name) + "_StaticOptimization_activation.sto"),
+    check(std::string(name) + " Thelen" + (how == SoSolve::CentralPath ? " (central path)" : ""), r, dir / ("std_Thelen2003Muscle_" + std::string(name) + "_StaticOptimization_activation.sto"),
           dir / ("std_Thelen2003Muscle_" + std::string(name) + "_StaticOptimization_force.sto"), 0.025, 4.0);
   }
+}
+
+// `cohort run-tool --opensim-ipopt` (RunToolOptions::so_opensim_ipopt) solves as OpenSim does:
+// its files are those of SoSolve::OpenSimIpopt, and without the flag those of the central path
+TEST(StaticOptimizationReference, RunToolFlagChoosesOpenSimsIpopt) {
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
+  const fs::path tmp = test::temp_dir("so_arm26_flag");
+  const std::string setup = patched(dir / "arm26_Setup_StaticOptimization.xml", {}, tmp);
+  auto by_run_tool = [&](bool flag, const std::string& sub) {
+    RunToolOptions o;
+    o.out_dir = (tmp / sub).string();
+    o.so_opensim_ipopt = flag;
+    const RunToolReport rep = run_tool(setup, o);
+    EXPECT_EQ(rep.outputs.size(), 2u);
+    return read_sto(rep.outputs.at(0));
+  };
+  const Table with_flag = by_run_tool(true, "flag"), without = by_run_tool(false, "default");
+  const SoRun opensim = run(setup, tmp / "opensim", nullptr, SoSolve::OpenSimIpopt);
+  const SoRun central = run(setup, tmp / "central", nullptr, SoSolve::CentralPath);
+  ASSERT_EQ(with_flag.data.rows(), opensim.activation.data.rows());
+  ASSERT_EQ(without.data.rows(), central.activation.data.rows());
+  EXPECT_EQ((with_flag.data - opensim.activation.data).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ((without.data - central.activation.data).cwiseAbs().maxCoeff(), 0.0);
+  // the two solvers stop at different points
+  EXPECT_GT((with_flag.data - without.data).cwiseAbs().maxCoeff(), 1e-6);
 }
 
 TEST(StaticOptimizationReference, Arm26Millard) {
@@ -130,36 +165,111 @@ TEST(StaticOptimizationReference, Arm26Millard) {
   const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
   const fs::path tmp = test::temp_dir("so_arm26_millard");
   const MuscleKind millard = MuscleKind::Millard2012;
+  // as OpenSim solves, and by the fast path (4.75 N, 4.51 N)
+  for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath})
   for (const char* name : {"arm26", "arm26_bounds"}) {
     const std::string setup = patched(dir / (std::string(name) + "_Setup_StaticOptimization.xml"), {}, tmp);
-    const SoRun r = run(setup, tmp, &millard);
-    check(std::string(name) + " Millard", r,
+    const SoRun r = run(setup, tmp, &millard, how);
+    check(std::string(name) + " Millard" + (how == SoSolve::CentralPath ? " (central path)" : ""), r,
           dir / ("std_Millard2012EquilibriumMuscle_" + std::string(name) + "_StaticOptimization_activation.sto"),
           dir / ("std_Millard2012EquilibriumMuscle_" + std::string(name) + "_StaticOptimization_force.sto"), 0.04,
-          // OpenSim's tolerance is 5 N; cohort reaches 5.03 N on arm26 (BICshort), 3.5 N on
-          // arm26_bounds. The gap is a difference in the Millard force not found yet (issue 4
-          // stays open for it); this bound catches any regression meanwhile.
-          5.5);
+          // OpenSim's tolerance; cohort: 4.68 N on arm26 (BICshort), 4.42 N on arm26_bounds
+          // (BIClong). The standards date from 2012 (OpenSim 3.0's Millard curves): the
+          // differences are systematic over the motion (BIClong activation 0.043 lower at
+          // 0.25 s), a model difference, not the solver's
+          5.0);
   }
 }
 
+// Σ x² per row of an activation table (columns in the order of `labels`)
+std::vector<std::pair<double, double>> objective_per_row(const Table& t, const std::vector<std::string>& labels) {
+  std::vector<std::pair<double, double>> out;
+  for (Eigen::Index r = 0; r < t.rows(); ++r) {
+    double f = 0;
+    for (const std::string& l : labels) f += std::pow(t.data(r, t.column(l)), 2);
+    out.push_back({t.time[r], f});
+  }
+  return out;
+}
+
+// the rows of a table up to time t_end
+Table rows_until(const Table& t, double t_end) {
+  Table o = t;
+  Eigen::Index n = 0;
+  while (n < t.rows() && t.time[n] <= t_end + 1e-9) ++n;
+  o.time = t.time.head(n);
+  o.data = t.data.topRows(n);
+  return o;
+}
+
 TEST(StaticOptimizationReference, Gait10dofSpring) {
+  // the whole setup (0.5-1.3 s, 84 frames), solved as OpenSim solves it
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "gait10dof18musc_core_tests/so_spring";
   const fs::path tmp = test::temp_dir("so_spring");
-  // trimmed to 0.5-0.805 s (the standard covers 0.5-1.3 s); 0.805 s is a row the standard
-  // recorded, so the trimmed run's last frame (StaticOptimization::end records the last row
-  // whatever step_interval says) is one of the standard's frames: the residuals jump from frame
-  // to frame, and splining the standard onto an extra frame would measure the spline, not us
-  const std::string setup = patched(dir / "staticoptimization_spring_Setup.xml", {{"final_time", "0.805"}}, tmp);
-  const SoRun r = run(setup, tmp);
+  const std::string setup = patched(dir / "staticoptimization_spring_Setup.xml", {}, tmp);
+  const SoRun r = run(setup, tmp, nullptr, SoSolve::OpenSimIpopt);
   EXPECT_EQ(r.summary.failed_frames, 0);
-  check("so_spring", r, dir / "std_walk_subject01_ankle_spring_StaticOptimization_activation.sto",
-        dir / "std_walk_subject01_ankle_spring_StaticOptimization_force.sto", 0.025,
-        // OpenSim's tolerance is 3 N; cohort reaches 3.9 N (soleus_l, tib_ant_l) with a lower
-        // objective than the standard's where they differ (0.521774 vs 0.521911 at 0.513 s): the
-        // standard looks under-converged (Ipopt, tolerance 1e-4). Issue 4 stays open for it.
-        4.5);
+  EXPECT_EQ(r.summary.frames, 84);
+  check("so_spring (OpenSim's Ipopt)", r, dir / "std_walk_subject01_ankle_spring_StaticOptimization_activation.sto",
+        dir / "std_walk_subject01_ankle_spring_StaticOptimization_force.sto", 0.025, 3.0);
+}
+
+TEST(StaticOptimizationReference, Gait10dofSpringCentralPath) {
+  // The fast path: the optimum moved to the central path at μ = 1e-4/11, Ipopt's smallest
+  // barrier parameter. Where OpenSim's Ipopt ran down to it the standard is that point: its
+  // objective exceeds the optimum by the central path's excess (7.2e-5 vs 7.1e-5 at 0.5 s),
+  // and on 0.5-0.805 s every force column meets OpenSim's 3 N (2.74 N, soleus_l; 3.91 N at the
+  // exact optimum). On 0.81-1.07 s OpenSim's Ipopt stopped earlier (its excess 2 to 5 times the
+  // central path's) and the left leg's forces differ by up to 12 N (tib_ant_l at 0.988 s): over
+  // the whole setup the worst force column is 4.12 N (5.28 N at the exact optimum), so the
+  // OpenSim comparison runs SoSolve::OpenSimIpopt; this bound catches regressions.
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "gait10dof18musc_core_tests/so_spring";
+  const fs::path tmp = test::temp_dir("so_spring_central");
+  fs::create_directories(tmp / "optimum");
+  const std::string setup = patched(dir / "staticoptimization_spring_Setup.xml", {}, tmp);
+  const SoRun r = run(setup, tmp, nullptr, SoSolve::CentralPath);
+  EXPECT_EQ(r.summary.failed_frames, 0);
+  const Table std_act = read_sto((dir / "std_walk_subject01_ankle_spring_StaticOptimization_activation.sto").string());
+  const Table std_force = read_sto((dir / "std_walk_subject01_ankle_spring_StaticOptimization_force.sto").string());
+  check("so_spring (central path) 0.5-1.3 s", r, dir / "std_walk_subject01_ankle_spring_StaticOptimization_activation.sto",
+        dir / "std_walk_subject01_ankle_spring_StaticOptimization_force.sto", 0.025, 4.5);
+  // 0.5-0.805 s (33 frames; 0.805 s is one of the standard's rows): OpenSim's tolerance
+  const Rms early = compare(rows_until(r.force, 0.805), std_force);
+  EXPECT_LT(early.rms, 3.0) << "worst force column on 0.5-0.805 s: " << early.worst;
+  std::cout << "so_spring (central path) 0.5-0.805 s: worst force RMS " << early.rms << " N (" << early.worst << ")\n";
+
+  // the same problem solved to its optimum (criterion 0): the standard's objective is above it
+  // in every frame, and in at least a fifth of the frames (21 of 84 measured) its excess is
+  // the central path's within 3% — the mark of Ipopt stopping at mu_min
+  const std::string exact = patched(dir / "staticoptimization_spring_Setup.xml", {}, tmp / "optimum",
+                                    {{"optimizer_convergence_criterion", "0"}});
+  const SoRun o = run(exact, tmp / "optimum", nullptr, SoSolve::CentralPath);
+  const auto f_std = objective_per_row(std_act, r.activation.labels);
+  const auto f_ours = objective_per_row(r.activation, r.activation.labels);
+  const auto f_opt = objective_per_row(o.activation, r.activation.labels);
+  ASSERT_EQ(f_ours.size(), f_opt.size());
+  int frames = 0, matched = 0;
+  for (std::size_t k = 0; k < f_opt.size(); ++k) {
+    std::size_t j = 0;
+    while (j + 1 < f_std.size() && std::abs(f_std[j].first - f_opt[k].first) > 1e-5) ++j;
+    if (std::abs(f_std[j].first - f_opt[k].first) > 1e-5) continue;
+    ++frames;
+    const double excess_std = f_std[j].second - f_opt[k].second, excess_ours = f_ours[k].second - f_opt[k].second;
+    EXPECT_GT(excess_std, 0) << "t = " << f_opt[k].first;
+    EXPECT_GT(excess_ours, 0) << "t = " << f_opt[k].first;
+    if (std::abs(excess_std / excess_ours - 1) <= 0.03) ++matched;
+  }
+  std::cout << "so_spring: the standard's objective excess is the central path's within 3% in " << matched << " of "
+            << frames << " frames\n";
+  EXPECT_GE(frames, 80);
+  EXPECT_GE(5 * matched, frames);
+  // and the central path is closer to OpenSim than the optimum is
+  const Rms at_optimum = compare(o.force, std_force);
+  const Rms ours = compare(r.force, std_force);
+  std::cout << "so_spring at the exact optimum: worst force RMS " << at_optimum.rms << " N (" << at_optimum.worst << ")\n";
+  EXPECT_LT(ours.rms, at_optimum.rms);
 }
 
 TEST(StaticOptimizationReference, Arm26ElbowFlexOpenSim46) {
@@ -171,9 +281,11 @@ TEST(StaticOptimizationReference, Arm26ElbowFlexOpenSim46) {
               {{"model_file", (dir / "arm26.osim").string()},
                {"coordinates_file", (dir / "InverseKinematics/arm26_InverseKinematics.mot").string()}},
               tmp);
-  const SoRun r = run(setup, tmp);
-  check("arm26_elbow_flex vs 4.6", r, test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto",
-        {}, 0.025, 0);
+  for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath}) {
+    const SoRun r = run(setup, tmp, nullptr, how);
+    check(std::string("arm26_elbow_flex vs 4.6") + (how == SoSolve::CentralPath ? " (central path)" : ""), r,
+          test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto", {}, 0.025, 0);
+  }
 }
 
 // an analytic arm26 motion (shoulder elevation, elbow flexion; rad) and its d-th derivative
@@ -212,7 +324,7 @@ TEST(StaticOptimizationReference, WithoutTheModelForceSetTheControlsAreInverseDy
                                      {"initial_time", "0"},
                                      {"final_time", "1"}},
                                     tmp, {{"use_model_force_set", "false"}, {"start_time", "0"}, {"end_time", "1"}, {"step_interval", "1"}});
-  const SoRun r = run(setup, tmp);
+  const SoRun r = run(setup, tmp, nullptr, SoSolve::CentralPath);
   ASSERT_EQ(r.activation.labels, (std::vector<std::string>{"r_shoulder_elev_actuator", "r_elbow_flex_actuator"}));
   Workspace ws(model);
   double worst = 0, range = 0;
@@ -274,7 +386,7 @@ TEST(StaticOptimizationReference, SpeedsFromASpeedsFileOrAStatesFile) {
     fs::create_directories(tmp / tag);
     const std::string setup = patched(dir / "arm26_Setup_StaticOptimization.xml", props, tmp / tag,
                                       {{"use_model_force_set", "false"}, {"start_time", "0"}, {"end_time", "1"}});
-    return run(setup, tmp / tag).activation;
+    return run(setup, tmp / tag, nullptr, SoSolve::CentralPath).activation;
   };
   const Table with_speeds = controls({{"coordinates_file", (tmp / "q.sto").string()}, {"speeds_file", (tmp / "u.sto").string()}}, "speeds");
   const Table with_states = controls({{"coordinates_file", ""}, {"states_file", (tmp / "states.sto").string()}}, "states");

@@ -1,12 +1,16 @@
 // Static optimization solvers: the dense QP (p = 2) against Ipopt on random problems with
-// bounds (issue 4: agree to 1e-6), Ipopt for p = 3 against the KKT conditions, and infeasible
-// frames reported as a status with the violated row.
+// bounds (issue 4: agree to 1e-6), Ipopt for p = 3 against the KKT conditions, infeasible
+// frames reported as a status with the violated row, and OpenSim's stopping point (the central
+// path of the log-barrier problem) against a one-dimensional reduction solved by bisection and
+// against the duality gap of the central path (f(x_μ) − f* ≤ (number of bounds)·μ).
 #include <gtest/gtest.h>
 
+#include <Eigen/Cholesky>
 #include <iostream>
 #include <random>
 
 #include "model/geometry_path.hpp"
+#include "model/dynamics.hpp"
 #include "model/kinematics.hpp"
 #include "model/osim_reader.hpp"
 #include "solvers/static_optimization.hpp"
@@ -103,6 +107,157 @@ TEST(StaticOptimization, InfeasibleFrameIsAStatus) {
   EXPECT_EQ(i.worst_row, 1);
 }
 
+// the barrier problem of x1, x2 with x1 + x2 = s, reduced to x1 and solved by bisection on its
+// derivative (increasing: the reduced function is convex); bounds relaxed as Ipopt's
+// bound_relax_factor (1e-8) relaxes them
+double central_path_1d(double p, double mu, double s, const Eigen::Vector2d& l, const Eigen::Vector2d& u) {
+  auto relax = [](double v, int side) { return v + side * 1e-8 * std::max(1.0, std::abs(v)); };
+  const double l1 = relax(l[0], -1), u1 = relax(u[0], 1), l2 = relax(l[1], -1), u2 = relax(u[1], 1);
+  auto dphi = [&](double x1) {
+    const double x2 = s - x1;
+    const double g1 = p * std::pow(std::abs(x1), p - 1) * (x1 < 0 ? -1 : 1);
+    const double g2 = p * std::pow(std::abs(x2), p - 1) * (x2 < 0 ? -1 : 1);
+    return g1 - g2 - mu * (1 / (x1 - l1) - 1 / (u1 - x1)) + mu * (1 / (x2 - l2) - 1 / (u2 - x2));
+  };
+  double a = std::max(l1, s - u2), b = std::min(u1, s - l2);
+  for (int k = 0; k < 200; ++k) {
+    const double m = 0.5 * (a + b);
+    (dphi(m) > 0 ? b : a) = m;
+  }
+  return 0.5 * (a + b);
+}
+
+TEST(StaticOptimization, CentralPathPointMatchesTheReducedProblem) {
+  // min x1^p + x2^p, x1 + x2 = 0.5, 0.4 <= x1 <= 1, 0 <= x2 <= 1: the optimum has x1 at its
+  // lower bound (0.4, 0.1); the central-path point at μ = 1e-4/11 (OpenSim's criterion 1e-4)
+  // is pushed inside by about μ / z
+  for (const double p : {2.0, 3.0}) {
+    StaticOptimizationProblem P;
+    P.A = Eigen::RowVector2d(1, 1);
+    P.b = Eigen::VectorXd::Constant(1, 0.5);
+    P.lower = Eigen::Vector2d(0.4, 0);
+    P.upper = Eigen::Vector2d(1, 1);
+    const double mu = 1e-4 / 11;
+    const double x1 = central_path_1d(p, mu, 0.5, P.lower, P.upper);
+    const auto r = solve_static_optimization_barrier(P, p, mu, Eigen::Vector2d(0.4, 0.1));
+    ASSERT_TRUE(r.ok()) << r.message;
+    EXPECT_NEAR(r.x[0], x1, 1e-12) << "p = " << p;
+    EXPECT_NEAR(r.x[0] + r.x[1], 0.5, 1e-14);
+    EXPECT_GT(r.x[0] - 0.4, 1e-6);  // visibly off the bound: the point of OpenSim's stop
+    std::cout << "p = " << p << ": central path x1 - l1 = " << r.x[0] - 0.4 << " (" << r.iterations << " Newton steps)\n";
+    // and the solver with OpenSim's criterion returns that point
+    StaticOptimizationOptions o;
+    o.activation_exponent = p;
+    o.opensim_convergence_criterion = 1e-4;
+    StaticOptimizationSolver s(o);
+    const auto rs = s.solve(P);
+    ASSERT_TRUE(rs.ok()) << rs.message;
+    EXPECT_NEAR(rs.x[0], x1, 1e-12);
+  }
+}
+
+TEST(StaticOptimization, CentralPathGapIsBoundedByMuTimesTheBounds) {
+  // on the central path of a convex problem, f(x_μ) − f* <= (number of barrier terms)·μ, and
+  // x_μ satisfies ∇f − μ/(x − l) + μ/(u − x) + Aᵀν = 0, A x = b
+  std::mt19937 rng(19);
+  StaticOptimizationOptions io;
+  io.method = StaticOptimizationOptions::Method::Ipopt;
+  StaticOptimizationSolver ipopt(io);
+  for (int k = 0; k < 20; ++k) {
+    const int m = 2 + k % 6, n = m + 6 + k % 10;
+    const StaticOptimizationProblem P = random_problem(rng, m, n, k % 3);
+    const auto opt = ipopt.solve(P);
+    ASSERT_TRUE(opt.ok()) << opt.message;
+    int bounds = 0;
+    for (int j = 0; j < n; ++j) bounds += std::isfinite(P.lower[j]) + std::isfinite(P.upper[j]);
+    double previous_gap = std::numeric_limits<double>::infinity();
+    for (const double mu : {1e-3, 1e-5, 1e-7}) {
+      const auto r = solve_static_optimization_barrier(P, 2, mu, opt.x);
+      ASSERT_TRUE(r.ok()) << r.message;
+      EXPECT_LT(r.max_violation, 1e-9);
+      const double gap = r.x.squaredNorm() - opt.x.squaredNorm();
+      EXPECT_GT(gap, -1e-7);
+      EXPECT_LT(gap, bounds * mu + 1e-7);
+      EXPECT_LT(gap, previous_gap + 1e-9);
+      previous_gap = gap;
+      // stationarity of the barrier function (bounds relaxed by 1e-8), ν by least squares
+      Eigen::VectorXd g(n);
+      for (int j = 0; j < n; ++j) {
+        g[j] = 2 * r.x[j];
+        if (std::isfinite(P.lower[j])) g[j] -= mu / (r.x[j] - (P.lower[j] - 1e-8 * std::max(1.0, std::abs(P.lower[j]))));
+        if (std::isfinite(P.upper[j])) g[j] += mu / ((P.upper[j] + 1e-8 * std::max(1.0, std::abs(P.upper[j]))) - r.x[j]);
+      }
+      const Eigen::VectorXd nu = P.A.transpose().colPivHouseholderQr().solve(-g);
+      EXPECT_LT((g + P.A.transpose() * nu).norm(), 1e-7 * std::max(1.0, g.norm()));
+    }
+  }
+}
+
+TEST(StaticOptimization, OpenSimIpoptStopsNearTheOptimumNotOnIt) {
+  // OpenSim's problem and settings (constraints in accelerations, tol 1e-4): the result meets
+  // the constraints to 1e-4 in accelerations, keeps x1 inside its active bound, and its
+  // objective exceeds the optimum (x = (0.4, 0.1), f* = 0.17) by less than the duality gap
+  // allowed at μ = tol (4 bounds · 1e-4)
+  StaticOptimizationProblem P;
+  P.A = Eigen::RowVector2d(1, 1);
+  P.b = Eigen::VectorXd::Constant(1, 0.5);
+  P.lower = Eigen::Vector2d(0.4, 0);
+  P.upper = Eigen::Vector2d(1, 1);
+  P.mass = Eigen::MatrixXd::Constant(1, 1, 3.0);  // accelerations = (A x − b) / 3
+  StaticOptimizationOptions o;
+  o.method = StaticOptimizationOptions::Method::OpenSimIpopt;
+  o.tolerance = 1e-4;
+  o.max_iterations = 100;
+  StaticOptimizationSolver s(o);
+  const auto r = s.solve(P);
+  ASSERT_TRUE(r.ok()) << r.message;
+  EXPECT_LT(std::abs(r.x[0] + r.x[1] - 0.5) / 3, 1e-4);
+  EXPECT_GT(r.x[0], 0.4);
+  const double excess = r.x.squaredNorm() - 0.17;
+  EXPECT_GT(excess, -1e-4);  // the constraint may be off by 1e-4·3
+  EXPECT_LT(excess, 4e-4);
+  std::cout << "OpenSim's Ipopt: x1 - l1 = " << r.x[0] - 0.4 << ", objective excess " << excess << ", " << r.iterations
+            << " iterations\n";
+  // the iteration limit is a status (OpenSim records that iterate all the same)
+  StaticOptimizationOptions one = o;
+  one.max_iterations = 1;
+  StaticOptimizationSolver s1(one);
+  EXPECT_EQ(s1.solve(P).status, StaticOptimizationFrameResult::Status::MaxIterations);
+  // without the mass matrix the method cannot form OpenSim's constraints
+  StaticOptimizationProblem no_mass = P;
+  no_mass.mass.resize(0, 0);
+  EXPECT_THROW(s.solve(no_mass), std::invalid_argument);
+}
+
+TEST(StaticOptimizationFrame, MassMatrixOfTheRowsIsTheReducedOne) {
+  // with_mass_matrix: M_r of the rows' coordinates; on arm26 (no couplers) the CRBA's entries,
+  // and symmetric positive definite
+  REQUIRE_REFERENCE();
+  const Model model = read_osim((test::reference_dir() / "arm26_core_tests/so/arm26.osim").string());
+  StaticOptimizationModel so = make_static_optimization_model(model, true);
+  so.with_mass_matrix = true;
+  Workspace ws(model);
+  StaticOptimizationFrame frame;
+  Eigen::VectorXd q = model.default_q();
+  q[model.coordinate_index("r_elbow_flex")] = 1.0;
+  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(model.nq());
+  build_static_optimization_frame(so, ws, q, zero, zero, nullptr, frame);
+  const Eigen::Index nr = static_cast<Eigen::Index>(so.free_coordinates.size());
+  ASSERT_EQ(frame.problem.mass.rows(), nr);
+  // M by finite differences of inverse dynamics in q̈ (RNEA is linear in q̈)
+  for (Eigen::Index c = 0; c < nr; ++c) {
+    Eigen::VectorXd e = zero;
+    e[so.free_coordinates[c]] = 1;
+    const Eigen::VectorXd t1 = rnea(model, ws, q, zero, e, nullptr), t0 = rnea(model, ws, q, zero, zero, nullptr);
+    for (Eigen::Index r = 0; r < nr; ++r)
+      EXPECT_NEAR(frame.problem.mass(r, c), t1[so.free_coordinates[r]] - t0[so.free_coordinates[r]], 1e-12);
+  }
+  EXPECT_EQ(Eigen::LLT<Eigen::MatrixXd>(frame.problem.mass).info(), Eigen::Success);
+  so.with_mass_matrix = false;
+  build_static_optimization_frame(so, ws, q, zero, zero, nullptr, frame);
+  EXPECT_EQ(frame.problem.mass.size(), 0);
+}
+
 TEST(StaticOptimization, OptionsValidate) {
   StaticOptimizationOptions o;
   EXPECT_EQ(o.validate(), "");
@@ -111,6 +266,9 @@ TEST(StaticOptimization, OptionsValidate) {
   o.activation_exponent = 3;
   o.method = StaticOptimizationOptions::Method::DenseQP;
   EXPECT_NE(o.validate(), "");
+  StaticOptimizationOptions c;
+  c.opensim_convergence_criterion = -1e-4;
+  EXPECT_NE(c.validate(), "");
 }
 
 // ---- frames of a model with a CoordinateCouplerConstraint ------------------------------------
