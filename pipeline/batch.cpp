@@ -402,6 +402,8 @@ std::string so_setup(const Manifest& m, const TrialSpec& t, const std::string& m
   x << "    <step_interval>" << static_cast<int>(P.number("so", "step_interval")) << "</step_interval>\n"
     << "    <use_model_force_set>true</use_model_force_set>\n"
     << "    <activation_exponent>" << fmt::format("{}", P.number("so", "activation_exponent")) << "</activation_exponent>\n"
+    << "    <optimizer_convergence_criterion>" << fmt::format("{}", P.number("so", "convergence_criterion"))
+    << "</optimizer_convergence_criterion>\n"
     << "    <use_muscle_physiology>" << (P.boolean("so", "use_muscle_physiology") ? "true" : "false")
     << "</use_muscle_physiology>\n"
     << "  </StaticOptimization></objects></AnalysisSet>\n"

@@ -407,6 +407,8 @@ class ManifestLoader {
         problems_.push_back(path_ + ": parameters.so.step_interval: must be at least 1");
       if (!(ps.number("so", "activation_exponent") >= 1))
         problems_.push_back(path_ + ": parameters.so.activation_exponent: must be at least 1");
+      if (!(ps.number("so", "convergence_criterion") >= 0))
+        problems_.push_back(path_ + ": parameters.so.convergence_criterion: must be >= 0 (0: the exact optimum)");
     }
   }
 

@@ -384,6 +384,20 @@ TEST(Manifest, PatternTrialsAndTheParameterHash) {
   EXPECT_NE(m.parameters.sha256(), m2.parameters.sha256());
   EXPECT_EQ(m2.parameters.number("id", "lowpass_cutoff_hz"), 8.0);
   EXPECT_EQ(m.parameters.sha256(), load_manifest((dir / "manifest.toml").string()).parameters.sha256());
+  // values out of their range are named with their key, all at once
+  std::ofstream(dir / "manifest3.toml") << base
+                                        << "[parameters.so]\nconvergence_criterion = -1e-4\nactivation_exponent = 0.5\n"
+                                           "[parameters.cmc]\ntime_window_s = -0.01\n";
+  try {
+    load_manifest((dir / "manifest3.toml").string());
+    FAIL() << "no error";
+  } catch (const ManifestError& e) {
+    const std::string w = e.what();
+    EXPECT_NE(w.find("parameters.so.convergence_criterion: must be >= 0 (0: the exact optimum)"), std::string::npos) << w;
+    EXPECT_NE(w.find("parameters.so.activation_exponent: must be at least 1"), std::string::npos) << w;
+    EXPECT_NE(w.find("parameters.cmc.time_window_s: must be positive"), std::string::npos) << w;
+    EXPECT_EQ(e.problems().size(), 3u);
+  }
 }
 
 }  // namespace
