@@ -93,6 +93,13 @@ double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double 
       err = std::max(err, e / std::max(1.0, std::abs(ynew[i])));
     }
     ++steps;
+    if (!std::isfinite(err) || !std::isfinite(ynew[0]) || !std::isfinite(ynew[1])) {
+      // a stage left the muscle's domain (a fiber far from equilibrium, its velocity in the
+      // thousands of m/s, sent beyond any length the curves cover): reject, as Simbody's
+      // integrators reject a step whose derivatives fail, and retry with a tenth of the step
+      h *= 0.1;
+      continue;
+    }
     const double ratio = err / accuracy;
     if (ratio <= 1 || h <= 1e-12) {
       t += h;
@@ -154,6 +161,12 @@ double brent_root(const std::function<double(double)>& f, double ax, double bx, 
   }
   if (evaluations) *evaluations += evals;
   return b;
+}
+
+double muscle_control_for_force(const std::function<double(double)>& force, double target, double force_at_min,
+                                double xmin, double xmax, double tol, int* evaluations) {
+  if (force_at_min == 0.0 && target < kSlackTendonTargetForce) target = kSlackTendonTargetForce;
+  return brent_root([&](double x) { return force(x) - target; }, xmin, xmax, tol, evaluations);
 }
 
 // ---- the CMC run ------------------------------------------------------------------------------
@@ -727,15 +740,20 @@ struct Runner {
     const Eigen::VectorXd f_star = xs.cwiseProduct(F);
     f_prev = f_star;  // OpenSim's optimizer starts the next window from these forces
 
-    // excitations: the control whose predicted force at the window's end is f*
+    // excitations: the control whose predicted force at the window's end is f* (a muscle
+    // whose tendon is slack at the window's end under its least control: the control that
+    // just takes up the slack, as OpenSim's interior-point optimum does; muscle_control_for_force)
     x.resize(na);
     for (int j = 0; j < na; ++j) {
       if (xmax[j] == xmin[j]) {
         x[j] = xmin[j];
         continue;
       }
-      auto g = [&](double xc) { return predicted_force(W, y, j, xc) - f_star[j]; };
-      x[j] = brent_root(g, xmin[j], xmax[j], O.root_tolerance);
+      auto force = [&](double xc) { return predicted_force(W, y, j, xc); };
+      if (muscle_of_actuator[j] >= 0)
+        x[j] = muscle_control_for_force(force, f_star[j], fmin[j], xmin[j], xmax[j], O.root_tolerance);
+      else
+        x[j] = brent_root([&](double xc) { return force(xc) - f_star[j]; }, xmin[j], xmax[j], O.root_tolerance);
     }
     return feasible;
   }
@@ -878,14 +896,22 @@ struct Runner {
     double ti = P.initial_time;
     const double T = O.time_window;
 
-    // initial state: desired kinematics, default activations, fibers in equilibrium
+    // initial state: desired kinematics, default activations, fibers in equilibrium at the
+    // model's default pose (CMCTool::run equilibrates the muscles right after initSystem, before
+    // it sets the coordinates to the desired kinematics at t0; the settling below forgets that
+    // pose except for a slack muscle, whose fiber only creeps toward its minimum length)
     Eigen::VectorXd y(ny());
     {
       Eigen::VectorXd q0, u0, L, V;
       desired(ti, q0, u0);
       y.head(nq) = q0;
       y.segment(nq, nq) = u0;
-      muscle_lengths(q0, u0, L, V);
+      Eigen::VectorXd q_default = model.default_q(), u_default(nq);
+      for (int i = 0; i < nq; ++i) u_default[i] = model.coordinates[i].default_speed;
+      for (const CoordinateCoupler& c : model.couplers)
+        if (c.enabled && c.function && c.dependent >= 0 && c.independent.size() == 1)
+          q_default[c.dependent] = c.scale_factor * c.function->value(q_default[c.independent[0]]);
+      muscle_lengths(q_default, u_default, L, V);
       for (int k = 0; k < nm; ++k) {
         const Force& f = model.forces[so.actuators[actuator_of_muscle[k]]];
         const auto it = f.properties.find("default_activation");

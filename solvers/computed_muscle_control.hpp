@@ -26,7 +26,17 @@
 //     a MuscleStateTrackingTask adds OpenSim's gradient term −2 w (a_target − a) on its muscle
 //     (the objective term itself is constant in the forces, as ActuatorForceTargetFast has it);
 //  5. excitations: per actuator, the control in [min, max] whose predicted force at t + T equals
-//     the optimal force (OpenSim's RootSolver: Brent's method, tolerance 4e-3 on the control);
+//     the optimal force (OpenSim's RootSolver: Brent's method, tolerance 4e-3 on the control).
+//     A muscle whose tendon is slack at t + T under its least control (predicted force exactly
+//     0, the tendon curve's value below its slack length) and whose optimal force is that 0:
+//     OpenSim's interior-point optimum never sits on the bound, so its root solve looks for a
+//     small positive force, and the force is 0 for every control too weak to take up the
+//     slack within the window: its control is the one that just does (the gait10dof18musc
+//     walk's glut_max_r 1.01–1.08 s, vasti_l 1.12–1.17 s, glut_max_l 1.63–1.70 s, vasti_r
+//     1.75–1.79 s: controls 0.05–0.65 in OpenSim 4.6, 0.02 here before). cohort's exact QP
+//     puts the force on its bound, so the root solve targets kSlackTendonTargetForce there;
+//     at 1e-3 N the walk's glut_max_r controls over 1.00–1.09 s are within 0.005 of OpenSim's
+//     (1e-6 N: 0.019, 1e-2 N: 0.021; the root tolerance is 4e-3);
 //  6. the full state integrated over the window with CVODE (BDF): muscle excitations constant
 //     over the window (CMC's step controls), other actuators' controls linear between windows.
 // Muscles: Thelen2003Muscle and Millard2012EquilibriumMuscle (elastic tendon, with or without
@@ -35,6 +45,15 @@
 // The fast target's exact QP: static_optimization.hpp's dual Newton, and where that stalls (the
 // gait models' 1 N·m reserves beside kilonewton muscles) a dual Newton with an exact line search
 // on the directional derivative; OpenSim's Ipopt last.
+// The initial muscle states: default activations, and (solve_for_equilibrium_for_auxiliary_states)
+// fibers in static equilibrium at the model's *default pose* (coordinates' default values and
+// speeds), not at t0: CMCTool::run calls equilibrateMuscles right after initSystem and only then
+// sets the coordinates to the desired kinematics (Millard2012EquilibriumMuscle's
+// computeInitialFiberEquilibrium is computeFiberEquilibrium without the velocity solve). The
+// settling below forgets that start except for a muscle slack at t0, whose damped fiber only
+// creeps toward its minimum length (a f_AL(l) f_V + β v = 0 with f_AL → 0 there): the walk's
+// glut_max_l starts at 0.07521 m at 0.63 s as in OpenSim 4.6, not at its minimum 0.07079 m,
+// and its force passes 1 N at 0.794 s, as in OpenSim (0.78 s when it started at the minimum).
 // Before the first window, CMC's computeInitialStates: muscle states settled twice for 0.2 s
 // at control 0.01 with the kinematics held at t0, controls computed twice over a 0.03 s window
 // (settling again after the first), and the state predicted to t0 + 0.03, where tracking starts.
@@ -171,7 +190,9 @@ CmcResult run_computed_muscle_control(const CmcProblem& problem, const CmcOption
 /// One muscle (Thelen2003, or Millard2012 — elastic or rigid tendon) over one window with its musculotendon length given as a cubic Hermite
 /// between (l0, v0) at t0 and (l1, v1) at t1, under constant excitation: activation and fiber
 /// length integrated by an adaptive Runge-Kutta-Merson (Simbody's RungeKuttaMersonIntegrator
-/// error estimate), largest step max_step. `y` = [activation, fiber length] in and out.
+/// error estimate), largest step max_step; a step whose stages leave the muscle's domain (a
+/// non-finite state or error: a fiber started far from equilibrium) is retried at a tenth of
+/// its length. `y` = [activation, fiber length] in and out.
 /// Returns the tendon force at t1 (N). A rigid-tendon Millard muscle keeps y[1] unchanged.
 struct MuscleWindow {
   double t0 = 0, t1 = 0, l0 = 0, v0 = 0, l1 = 0, v1 = 0;
@@ -184,6 +205,17 @@ struct MuscleWindow {
 };
 double predict_muscle_force(const MuscleModel& m, const MuscleWindow& w, double excitation, double y[2],
                             double accuracy = 5e-6, double max_step = 1e-3, int* steps = nullptr);
+
+/// The force (N) the root solve of a muscle's control aims at when its predicted force under
+/// the least control is exactly 0 (tendon slack at the window's end) and its optimal force is
+/// not above it (step 5 of the header comment).
+inline constexpr double kSlackTendonTargetForce = 1e-3;
+
+/// Step 5 for a muscle: the control in [xmin, xmax] at which `force` (the predicted force at
+/// the window's end, N) reaches `target`, by brent_root to `tol`; `force_at_min` is force(xmin).
+/// With force_at_min == 0 a target below kSlackTendonTargetForce is raised to it.
+double muscle_control_for_force(const std::function<double(double)>& force, double target, double force_at_min,
+                                double xmin, double xmax, double tol, int* evaluations = nullptr);
 
 /// OpenSim's RootSolver on one scalar function: Brent's zeroin of f on [a, b] to tolerance tol
 /// in x (f(a) and f(b) are evaluated first; without a sign change it ends at an end).

@@ -224,6 +224,43 @@ TEST(Muscle, MillardFiberLengthSettlesOntoTheStaticEquilibrium) {
   EXPECT_NEAR(l, millard_equilibrium_fiber_length(m, lmt, a), 1e-7);
 }
 
+// Why CMC's initial fiber lengths depend on where the muscles were equilibrated (OpenSim's
+// CMCTool equilibrates at the model's default pose, then settles at t0): with its tendon
+// slack, the static equilibrium puts the fiber at its minimum length (the warning case of
+// estimateMuscleFiberState: f_AL = 0 there, nothing balances), while the damped fiber only
+// creeps toward it — its velocity solves a f_AL(l̃) f_V(v) + f_PE + β v = 0 and f_AL → 0 at
+// the minimum — so a fiber that starts above it is still well above it after CMC's 0.43 s of
+// settling, while one that starts at it stays there.
+TEST(Muscle, MillardSlackFiberCreepsTowardItsMinimumLength) {
+  const MuscleModel m = millard_finalized(muscle_model(millard_elastic(0.0, 0.1)));
+  const double lmin = m.muscle_minimum_fiber_length, a = 0.02;
+  ASSERT_NEAR(lmin, 0.1 * m.afl_parameters[0], 1e-15);  // l_opt x0 (no pennation)
+  const double lmt = 0.2 + 0.04;  // below l_Ts + l_min: the tendon is slack at every fiber length
+  ASSERT_LT(lmt - lmin, 0.2);
+  double residual = 1;
+  EXPECT_EQ(millard_equilibrium_fiber_length(m, lmt, a, &residual), lmin);
+  // the slack fiber's velocity by hand (f_SE = 0)
+  const ElasticTendonFiber r = millard_elastic_tendon_fiber(m, lmt, 0.0, a, 0.055);
+  ASSERT_LT(r.tendon_length, 0.2);
+  EXPECT_EQ(r.tendon_force, 0);
+  const double v = r.norm_fiber_velocity;
+  EXPECT_LT(v, 0);
+  EXPECT_NEAR(a * m.active_force_length.value(0.55) * m.force_velocity.value(v) + m.fiber_force_length.value(0.55) + 0.1 * v,
+              0, 1e-9);
+  // 0.43 s of settling (explicit Euler, 1e-5 s steps) from two starts
+  auto settle = [&](double l) {
+    for (int i = 0; i < 43000; ++i) l += 1e-5 * millard_elastic_tendon_fiber(m, lmt, 0.0, a, l).fiber_velocity;
+    return l;
+  };
+  for (double l0 : {0.058, lmin + 0.005}) {
+    const double l = settle(l0);
+    EXPECT_LT(l, l0);
+    EXPECT_GT(l, lmin + 2e-3) << l0;  // still well above the minimum
+  }
+  // while a fiber that starts at its minimum (the static equilibrium) stays there, clamped
+  EXPECT_EQ(settle(lmin), lmin);
+}
+
 TEST(Muscle, MillardRigidTendonAndClamping) {
   Force f = millard_elastic(0.0, 0.1);
   f.properties["ignore_tendon_compliance"] = "true";

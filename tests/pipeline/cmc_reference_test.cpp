@@ -335,9 +335,72 @@ TEST(CmcReference, Gait10dof18muscWalkAgainstOpenSim46) {
   // With this setup's 0.01 s windows the controls alternate between windows and the loop
   // amplifies small differences in the actuator predictor: before the predicted musculotendon
   // lengths followed OpenSim's path L(q_exp + δq) (rate ∂L/∂q · q̇_exp, not · (q̇_exp + δq̇))
-  // tib_ant_r and soleus_r co-contracted from 0.73 s (activation RMS 0.24 and 0.13); now every
-  // activation is within OpenSim's 0.1 (measured worst 0.072, gastroc_l; tib_ant_r 0.008).
+  // tib_ant_r and soleus_r co-contracted from 0.73 s (activation RMS 0.24 and 0.13); then every
+  // activation was within OpenSim's 0.1 (worst 0.072, gastroc_l). With the muscles equilibrated
+  // at the default pose as OpenSim does (glut_max_l no longer starts at its minimum fiber
+  // length, see the whole walk below) the worst is 0.0067 (tib_ant_l), coordinates 0.009°.
   check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto", {});
+}
+
+// the value of column `label` in the last row at or before time t (a control is constant over
+// its window; both files hold a row at each integrator step)
+double value_at_or_before(const Table& t, const std::string& label, double time) {
+  const int c = t.column(label);
+  EXPECT_GE(c, 0) << label;
+  Eigen::Index row = 0;
+  for (Eigen::Index r = 0; r < t.rows() && t.time[r] <= time; ++r) row = r;
+  return c < 0 ? std::nan("") : t.data(row, c);
+}
+
+// The whole gait10dof18musc walk, 0.6–1.9 s (about 1 s in Release). Two of OpenSim's choices
+// decide it beyond the trimmed run above, each checked where it acts, before the loop's
+// amplification: (1) the muscles are equilibrated at the model's default pose before t0, so a
+// muscle slack at t0 starts above its minimum fiber length — glut_max_l at 0.63 s is OpenSim's
+// 0.07521 m (at the minimum, 0.07079 m, before), and its force passes 1 N at 0.794 s as there;
+// (2) a muscle slack at a window's end takes the control that just takes up its slack
+// (muscle_control_for_force) — glut_max_r's controls over 1.00–1.09 s within 0.01 of OpenSim's
+// (0.02 throughout before, OpenSim's up to 0.65). With both, the activations over the whole
+// walk: 7 above 0.1 before (tib_ant_l 0.244 worst), now tib_ant_l 0.152 and tib_ant_r 0.133
+// (all others <= 0.098). Those two are in the stance phases' ankle co-contraction, where both
+// OpenSim and cohort alternate tib_ant and soleus/gastroc between near 0.02 and 1 from window
+// to window (a period-2 cycle of the 0.01 s windows): which window takes which side there
+// follows the optimizer's last digits (OpenSim's loose Ipopt optimum against the exact QP; run
+// with OpenSim's Ipopt settings instead, tib_ant_r came out 0.170), so they are held at their
+// measured figures so that a regression shows, and the gap is reported. Coordinates: worst
+// 0.24° (ankle_angle_r).
+TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
+  const fs::path std46 = test::reference46_dir() / "gait10dof18musc_walk" / "cmc";
+  if (!fs::exists(std46 / "walk_subject_states.sto")) GTEST_SKIP() << "needs " << std46;
+  RunToolOptions opt;
+  opt.out_dir = test::temp_dir("cmc_gait10dof18musc_whole_walk").string();
+  opt.model = (dir / "subject01.osim").string();
+  CmcRunSummary sum;
+  run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, nullptr, &sum);
+  EXPECT_TRUE(sum.failures.empty());
+  EXPECT_EQ(sum.windows, 126);  // 0.63 s to the last window's start, 1.89 s (final time - T)
+  const Table states = read_sto(sum.states_file), std_states = read_sto((std46 / "walk_subject_states.sto").string());
+  // (1) the slack glut_max_l's starting fiber length
+  const std::string lce = "/forceset/glut_max_l/fiber_length";
+  const double lce_std = value_at_or_before(std_states, lce, 0.63);
+  EXPECT_NEAR(lce_std, 0.07521, 1e-5);
+  EXPECT_NEAR(value_at_or_before(states, lce, 0.63), lce_std, 2e-5);
+  // (2) the slack glut_max_r's controls, window by window
+  std::string controls_file = sum.states_file;
+  controls_file.replace(controls_file.size() - std::string("_states.sto").size(), std::string::npos, "_controls.sto");
+  const Table controls = read_sto(controls_file), std_controls = read_sto((std46 / "walk_subject_controls.sto").string());
+  double top = 0;
+  for (int w = 0; w < 9; ++w) {
+    const double t = 1.005 + 0.01 * w;
+    const double ours = value_at_or_before(controls, "glut_max_r", t), theirs = value_at_or_before(std_controls, "glut_max_r", t);
+    EXPECT_NEAR(ours, theirs, 0.01) << "window at " << t - 0.005 << " s";
+    top = std::max(top, theirs);
+  }
+  EXPECT_GT(top, 0.6);  // OpenSim's controls there rise to 0.65: the check is not of 0.02 against 0.02
+  const WalkCheck w = check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto",
+                                 {{"tib_ant_l", 0.16}, {"tib_ant_r", 0.14}});
+  EXPECT_LE(w.worst_coordinate, 0.3);
 }
 
 // gait2354_walk (Thelen muscles, ControlSet constraints, 23 tasks, 77 actuators):

@@ -1,7 +1,7 @@
 // Computed muscle control pieces: activation dynamics and its inversion against the closed-form
 // solution of the first-order ODE, the elastic-tendon Thelen muscle (tendon curve identities,
 // finite differences, equilibrium), which speed the predictor's force at the window's end takes,
-// the root solver and the CVODE integrator on analytic problems.
+// the root solver (and its slack-muscle target) and the CVODE integrator on analytic problems.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -153,11 +153,74 @@ TEST(CmcPredictor, ForceSpeedEntersOnlyTheRigidTendonForce) {
   EXPECT_GT(fe1, 0);
 }
 
+// A fiber started far from its equilibrium (CMC's muscles equilibrated at the default pose, then
+// held at the pose of t0: arm26's TRIlat starts with its tendon stretched 60 %): the first
+// steps' stages send the fiber beyond any length the curves cover; the predictor retries them
+// shorter and the fiber settles onto the static equilibrium.
+TEST(CmcPredictor, FiberFarFromEquilibriumSettles) {
+  const MuscleModel m = thelen_muscle();
+  const double lmt = 0.3, l0 = 0.06;  // tendon 0.3 − 0.06 cos α ≈ 0.24 m against its 0.15
+  const MuscleWindow w{0.0, 0.2, lmt, 0.0, lmt, 0.0};
+  double y[2] = {0.05, l0};
+  const double f = predict_muscle_force(m, w, 0.01, y, 5e-6, 1e-3);
+  ASSERT_TRUE(std::isfinite(f) && std::isfinite(y[0]) && std::isfinite(y[1]));
+  EXPECT_GT(y[1], l0);
+  EXPECT_NEAR(y[1], thelen_equilibrium_fiber_length(m, lmt, y[0]), 1e-4);
+}
+
 TEST(CmcRoot, BrentFindsRootWithinTolerance) {
   int evals = 0;
   const double r = brent_root([](double x) { return std::exp(x) - 2.0; }, 0.0, 3.0, 1e-3, &evals);
   EXPECT_NEAR(r, std::log(2.0), 1e-3);
   EXPECT_LT(evals, 15);
+}
+
+// Step 5 for a muscle whose tendon is slack at the window's end under its least control: the
+// predicted force is exactly 0 for every control too weak to take up the slack within the
+// window, so a target of 0 (the optimum on its bound) has every such control as a root, and
+// Brent's method would return the least control; the control CMC takes is the one that just
+// takes up the slack (the smallest whose force reaches kSlackTendonTargetForce), found here
+// independently by bisection on the predictor.
+TEST(CmcRoot, SlackMuscleTakesTheControlThatTakesUpItsSlack) {
+  Force f;
+  f.type = "Millard2012EquilibriumMuscle";
+  f.name = "test";
+  f.category = Force::Category::Muscle;
+  f.max_isometric_force = 1000;
+  f.optimal_fiber_length = 0.1;
+  f.tendon_slack_length = 0.2;
+  f.max_contraction_velocity = 10;
+  const MuscleModel m = millard_finalized(muscle_model(f));
+  // held at a length where a 0.095 m fiber leaves the tendon 4 mm slack
+  const double lmt = 0.2 + 0.091;
+  const MuscleWindow w{0.0, 0.01, lmt, 0.0, lmt, 0.0};
+  auto force = [&](double x) {
+    double y[2] = {0.02, 0.095};
+    return predict_muscle_force(m, w, x, y, 1e-9, 1e-4);
+  };
+  const double xmin = 0.02, xmax = 1.0, f_min = force(xmin);
+  ASSERT_EQ(f_min, 0.0);       // still slack at the window's end
+  ASSERT_GT(force(xmax), 1.0);  // taut under full excitation
+  double lo = xmin, hi = xmax;  // force(lo) below the target, force(hi) at or above
+  for (int k = 0; k < 40; ++k) {
+    const double mid = 0.5 * (lo + hi);
+    (force(mid) < kSlackTendonTargetForce ? lo : hi) = mid;
+  }
+  const double x = muscle_control_for_force(force, 0.0, f_min, xmin, xmax, 4e-3);
+  EXPECT_NEAR(x, hi, 4e-3);
+  EXPECT_GT(hi, xmin + 0.05);  // well away from the least control
+  // a taut muscle's target is its optimal force, as for any actuator
+  const double target = 0.5 * force(xmax);
+  const double xt = muscle_control_for_force(force, target, f_min, xmin, xmax, 1e-6);
+  EXPECT_NEAR(force(xt), target, 1e-3 * target);
+  const MuscleWindow taut{0.0, 0.01, lmt + 0.01, 0.0, lmt + 0.01, 0.0};
+  auto force_taut = [&](double x) {
+    double y[2] = {0.02, 0.095};
+    return predict_muscle_force(m, taut, x, y, 1e-9, 1e-4);
+  };
+  const double ft_min = force_taut(xmin);
+  ASSERT_GT(ft_min, 0.0);
+  EXPECT_EQ(muscle_control_for_force(force_taut, ft_min, ft_min, xmin, xmax, 4e-3), xmin);
 }
 
 TEST(CmcIntegrator, HarmonicOscillatorAndStiffDecay) {
