@@ -12,6 +12,7 @@
 
 #include <Eigen/LU>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <type_traits>
@@ -618,47 +619,121 @@ T calc_distance_on_ellipsoid(const V3<T>& r1, const V3<T>& r2, const Vec3& m, co
   return length;
 }
 
-// WrapEllipsoid::wrapLine's fan: the sum of the unit vectors from the points s_i = r1 + t_i r1r2
-// (t_i = i / samples, 0 < i < samples - 1) to their closest points on the ellipsoid. `c` holds
-// the previous closest point, which OpenSim keeps where a closest-point solve fails. For dual
-// numbers, each sample's 3x3 derivative G_i = d(unit vector)/ds is taken in double (a 3-lane
-// dual) and the sum's derivative is (sum G_i) dr1 + (sum t_i G_i) dr1r2.
-template <class T>
-V3<T> fan_sum(const Vec3& dims, const Vec3& a, const V3<T>& r1, const V3<T>& r1r2, int samples, T (&c)[3]) {
-  if constexpr (std::is_same_v<T, double>) {
-    Vec3 sum = Vec3::Zero();
-    for (int i = 1; i < samples - 1; ++i) {
-      const double tt = static_cast<double>(i) / samples;
-      const Vec3 sv = r1 + tt * r1r2;
-      find_closest_point(dims, a[0], a[1], a[2], sv[0], sv[1], sv[2], &c[0], &c[1], &c[2]);
-      Vec3 v(c[0] - sv[0], c[1] - sv[1], c[2] - sv[2]);
-      normalize_or_zero(v, v);
-      sum += v;
+// find_closest_point's general case in double, with the derivative of the closest point with
+// respect to the query point s, J = d cp / d s (the implicit function theorem on the root t);
+// false where find_closest_point takes a special case (a coordinate of s at 0) or its Newton
+// does not converge, which the caller then differentiates by dual numbers.
+bool closest_point_with_jacobian(double a, double b, double c, const Vec3& s, Vec3& cp, Mat3& J) {
+  for (int i = 0; i < 3; ++i)
+    if (equal_within_error(0.0, s[i])) return false;
+  const double u = s[0], v = s[1], w = s[2];
+  const double a2 = a * a, b2 = b * b, c2 = c * c;
+  const double a2u2 = a2 * u * u, b2v2 = b2 * v * v, c2w2 = c2 * w * w;
+  double t;
+  if ((u / a) * (u / a) + (v / b) * (v / b) + (w / c) * (w / c) < 1.0) t = 0.0;
+  else t = std::max(a, std::max(b, c)) * std::sqrt(u * u + v * v + w * w);
+  for (int i = 0; i < 64; ++i) {
+    const double P = t + a2, P2 = P * P, Q = t + b2, Q2 = Q * Q, R = t + c2, R2 = R * R;
+    const double f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2;
+    const double PQ = P * Q, PR = P * R, QR = Q * R, PQR = P * Q * R;
+    const double fp = 2.0 * (PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q));
+    if (std::abs(f) < 1e-09) {
+      cp = Vec3(a2 * u / P, b2 * v / Q, c2 * w / R);
+      const Vec3 dt = -Vec3(-2.0 * a2 * u * Q2 * R2, -2.0 * b2 * v * P2 * R2, -2.0 * c2 * w * P2 * Q2) / fp;
+      const Vec3 D(P, Q, R);
+      J = Vec3(a2 / P, b2 / Q, c2 / R).asDiagonal();
+      for (int r = 0; r < 3; ++r) J.row(r) -= (cp[r] / D[r]) * dt.transpose();
+      return true;
     }
-    return sum;
-  } else {
-    using J3 = ceres::Jet<double, 3>;
-    Vec3 r1d, dd;
-    for (int k = 0; k < 3; ++k) r1d[k] = val(r1[k]), dd[k] = val(r1r2[k]);
-    Vec3 sum = Vec3::Zero();
-    Mat3 A = Mat3::Zero(), B = Mat3::Zero();
-    J3 cj[3] = {J3(val(c[0])), J3(val(c[1])), J3(val(c[2]))};
-    for (int i = 1; i < samples - 1; ++i) {
-      const double tt = static_cast<double>(i) / samples;
-      const Vec3 sd = r1d + tt * dd;
+    t -= f / fp;
+  }
+  return false;
+}
+
+// WrapEllipsoid::wrapLine's fan in double: the sum of the unit vectors from the points
+// s_i = r1 + t_i r1r2 (t_i = i / samples, 0 < i < samples - 1) to their closest points on the
+// ellipsoid, and the two parts of its derivative, A = sum G_i and B = sum t_i G_i with
+// G_i = d(unit vector)/ds, so that d(sum) = A dr1 + B dr1r2. `c` holds the previous closest
+// point, which OpenSim keeps where a closest-point solve fails. The last few fans are kept per
+// thread: the path's double pass and its dual-number pass (path_length_gradient) ask for the
+// same fan, and its 298 closest-point solves are then done once.
+void fan_in_double(const Vec3& dims, const Vec3& a, const Vec3& r1, const Vec3& r1r2, int samples, Vec3& c, Vec3& sum,
+                   Mat3& A, Mat3& B) {
+  struct Memo {
+    Vec3 dims, r1, r1r2, c_in, c_out, sum;
+    Mat3 A, B;
+    int samples = -1;
+  };
+  thread_local std::array<Memo, 8> memo;
+  thread_local std::size_t next = 0;
+  // the dual-number pass's value parts equal the double pass's to round-off, not bit for bit
+  auto same = [](const Vec3& x, const Vec3& y) { return ((x - y).array().abs() <= 1e-12 * (1.0 + y.array().abs())).all(); };
+  for (const Memo& m : memo)
+    if (m.samples == samples && m.dims == dims && same(r1, m.r1) && same(r1r2, m.r1r2) && same(c, m.c_in)) {
+      c = m.c_out;
+      sum = m.sum;
+      A = m.A;
+      B = m.B;
+      return;
+    }
+  Memo& m = memo[next++ % memo.size()];
+  m.samples = -1;
+  m.dims = dims;
+  m.r1 = r1;
+  m.r1r2 = r1r2;
+  m.c_in = c;
+  using J3 = ceres::Jet<double, 3>;
+  sum.setZero();
+  A.setZero();
+  B.setZero();
+  for (int i = 1; i < samples - 1; ++i) {
+    const double tt = static_cast<double>(i) / samples;
+    const Vec3 sd = r1 + tt * r1r2;
+    Vec3 cp;
+    Mat3 Jc, G = Mat3::Zero();
+    if (closest_point_with_jacobian(a[0], a[1], a[2], sd, cp, Jc)) {
+      // the unit vector v = d / |d|, d = cp - s: dv = (I - v v^T) / |d| (Jc - I) ds
+      c = cp;
+      const Vec3 d = cp - sd;
+      const double n = d.norm();
+      if (n >= kEps) {
+        const Vec3 v = d / n;
+        sum += v;
+        G = (Mat3::Identity() - v * v.transpose()) / n * (Jc - Mat3::Identity());
+      }
+    } else {
+      J3 cj[3] = {J3(c[0]), J3(c[1]), J3(c[2])};
       const J3 sj[3] = {J3(sd[0], 0), J3(sd[1], 1), J3(sd[2], 2)};
       find_closest_point(dims, a[0], a[1], a[2], sj[0], sj[1], sj[2], &cj[0], &cj[1], &cj[2]);
       V3<J3> v(cj[0] - sj[0], cj[1] - sj[1], cj[2] - sj[2]);
       normalize_or_zero(v, v);
-      Mat3 G;
       for (int r = 0; r < 3; ++r) {
+        c[r] = cj[r].a;
         sum[r] += v[r].a;
         G.row(r) = v[r].v.transpose();
       }
-      A += G;
-      B += tt * G;
     }
-    for (int k = 0; k < 3; ++k) c[k] = T(cj[k].a);
+    A += G;
+    B += tt * G;
+  }
+  m.c_out = c;
+  m.sum = sum;
+  m.A = A;
+  m.B = B;
+  m.samples = samples;
+}
+
+// the fan's sum in scalar T; for dual numbers with its derivative A dr1 + B dr1r2
+template <class T>
+V3<T> fan_sum(const Vec3& dims, const Vec3& a, const V3<T>& r1, const V3<T>& r1r2, int samples, T (&c)[3]) {
+  Vec3 r1d, dd, cd, sum;
+  for (int k = 0; k < 3; ++k) r1d[k] = val(r1[k]), dd[k] = val(r1r2[k]), cd[k] = val(c[k]);
+  Mat3 A, B;
+  fan_in_double(dims, a, r1d, dd, samples, cd, sum, A, B);
+  for (int k = 0; k < 3; ++k) c[k] = T(cd[k]);
+  if constexpr (std::is_same_v<T, double>) {
+    return sum;
+  } else {
     V3<T> out;
     for (int r = 0; r < 3; ++r) {
       out[r] = T(sum[r]);
