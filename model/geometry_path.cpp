@@ -423,6 +423,25 @@ T closest_point_to_ellipse(double a, double b, const T& u, const T& v, T* x, T* 
   return sqrt(dx * dx + dy * dy);
 }
 
+// findClosestPoint's Newton on the root t of P^2 Q^2 R^2 - a^2 u^2 Q^2 R^2 - b^2 v^2 P^2 R^2
+// - c^2 w^2 P^2 Q^2 (P = t + a^2, Q = t + b^2, R = t + c^2), from OpenSim's start; t and
+// fp = df/dt at the root, false when 64 steps do not bring |f| below 1e-9
+bool ellipsoid_closest_root(double a, double b, double c, double u, double v, double w, double& t, double& fp) {
+  const double a2 = a * a, b2 = b * b, c2 = c * c;
+  const double a2u2 = a2 * u * u, b2v2 = b2 * v * v, c2w2 = c2 * w * w;
+  if ((u / a) * (u / a) + (v / b) * (v / b) + (w / c) * (w / c) < 1.0) t = 0.0;
+  else t = std::max(a, std::max(b, c)) * std::sqrt(u * u + v * v + w * w);
+  for (int i = 0; i < 64; ++i) {
+    const double P = t + a2, P2 = P * P, Q = t + b2, Q2 = Q * Q, R = t + c2, R2 = R * R;
+    const double f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2;
+    const double PQ = P * Q, PR = P * R, QR = Q * R, PQR = P * Q * R;
+    fp = 2.0 * (PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q));
+    if (std::abs(f) < 1e-09) return true;
+    t -= f / fp;
+  }
+  return false;
+}
+
 // WrapEllipsoid::findClosestPoint; `dims` the object's unnormalized radii (special-case choice)
 template <class T>
 T find_closest_point(const Vec3& dims, double a, double b, double c, const T& u, const T& v, const T& w, T* x, T* y,
@@ -455,32 +474,18 @@ T find_closest_point(const Vec3& dims, double a, double b, double c, const T& u,
   }
   const double a2 = a * a, b2 = b * b, c2 = c * c;
   const T a2u2 = a2 * u * u, b2v2 = b2 * v * v, c2w2 = c2 * w * w;
-  const double ud = val(u), vd = val(v), wd = val(w);
-  const double a2u2d = a2 * ud * ud, b2v2d = b2 * vd * vd, c2w2d = c2 * wd * wd;
-  double t;
-  if ((ud / a) * (ud / a) + (vd / b) * (vd / b) + (wd / c) * (wd / c) < 1.0) t = 0.0;
-  else t = std::max(a, std::max(b, c)) * std::sqrt(ud * ud + vd * vd + wd * wd);
-  for (int i = 0; i < 64; ++i) {
-    const double P = t + a2, P2 = P * P, Q = t + b2, Q2 = Q * Q, R = t + c2, R2 = R * R;
-    const double f = P2 * Q2 * R2 - a2u2d * Q2 * R2 - b2v2d * P2 * R2 - c2w2d * P2 * Q2;
-    const double PQ = P * Q, PR = P * R, QR = Q * R, PQR = P * Q * R;
-    const double fp =
-        2.0 * (PQR * (QR + PR + PQ) - a2u2d * QR * (Q + R) - b2v2d * PR * (P + R) - c2w2d * PQ * (P + Q));
-    if (std::abs(f) < 1e-09) {
-      // the root t in double; a dual t gets the implicit derivative -(df/d(u, v, w)) / (df/dt)
-      const T tt = implicit_root<T>(t, fp, [&](double tv) {
-        const double P2 = sqr(tv + a2), Q2 = sqr(tv + b2), R2 = sqr(tv + c2);
-        return P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2;
-      });
-      *x = a2 * u / (tt + a2);
-      *y = b2 * v / (tt + b2);
-      *z = c2 * w / (tt + c2);
-      const T dx = *x - u, dy = *y - v, dz = *z - w;
-      return sqrt(dx * dx + dy * dy + dz * dz);
-    }
-    t -= f / fp;
-  }
-  return T(-1.0);
+  double t, fp;
+  if (!ellipsoid_closest_root(a, b, c, val(u), val(v), val(w), t, fp)) return T(-1.0);
+  // the root t in double; a dual t gets the implicit derivative -(df/d(u, v, w)) / (df/dt)
+  const T tt = implicit_root<T>(t, fp, [&](double tv) {
+    const double P2 = sqr(tv + a2), Q2 = sqr(tv + b2), R2 = sqr(tv + c2);
+    return P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2;
+  });
+  *x = a2 * u / (tt + a2);
+  *y = b2 * v / (tt + b2);
+  *z = c2 * w / (tt + c2);
+  const T dx = *x - u, dy = *y - v, dz = *z - w;
+  return sqrt(dx * dx + dy * dy + dz * dz);
 }
 
 // WrapEllipsoid::calcTangentPoint: slides r1 within the plane (vs, vs4) until the line from p1
@@ -627,27 +632,16 @@ bool closest_point_with_jacobian(double a, double b, double c, const Vec3& s, Ve
   for (int i = 0; i < 3; ++i)
     if (equal_within_error(0.0, s[i])) return false;
   const double u = s[0], v = s[1], w = s[2];
+  double t, fp;
+  if (!ellipsoid_closest_root(a, b, c, u, v, w, t, fp)) return false;
   const double a2 = a * a, b2 = b * b, c2 = c * c;
-  const double a2u2 = a2 * u * u, b2v2 = b2 * v * v, c2w2 = c2 * w * w;
-  double t;
-  if ((u / a) * (u / a) + (v / b) * (v / b) + (w / c) * (w / c) < 1.0) t = 0.0;
-  else t = std::max(a, std::max(b, c)) * std::sqrt(u * u + v * v + w * w);
-  for (int i = 0; i < 64; ++i) {
-    const double P = t + a2, P2 = P * P, Q = t + b2, Q2 = Q * Q, R = t + c2, R2 = R * R;
-    const double f = P2 * Q2 * R2 - a2u2 * Q2 * R2 - b2v2 * P2 * R2 - c2w2 * P2 * Q2;
-    const double PQ = P * Q, PR = P * R, QR = Q * R, PQR = P * Q * R;
-    const double fp = 2.0 * (PQR * (QR + PR + PQ) - a2u2 * QR * (Q + R) - b2v2 * PR * (P + R) - c2w2 * PQ * (P + Q));
-    if (std::abs(f) < 1e-09) {
-      cp = Vec3(a2 * u / P, b2 * v / Q, c2 * w / R);
-      const Vec3 dt = -Vec3(-2.0 * a2 * u * Q2 * R2, -2.0 * b2 * v * P2 * R2, -2.0 * c2 * w * P2 * Q2) / fp;
-      const Vec3 D(P, Q, R);
-      J = Vec3(a2 / P, b2 / Q, c2 / R).asDiagonal();
-      for (int r = 0; r < 3; ++r) J.row(r) -= (cp[r] / D[r]) * dt.transpose();
-      return true;
-    }
-    t -= f / fp;
-  }
-  return false;
+  const double P = t + a2, Q = t + b2, R = t + c2, P2 = P * P, Q2 = Q * Q, R2 = R * R;
+  cp = Vec3(a2 * u / P, b2 * v / Q, c2 * w / R);
+  const Vec3 dt = -Vec3(-2.0 * a2 * u * Q2 * R2, -2.0 * b2 * v * P2 * R2, -2.0 * c2 * w * P2 * Q2) / fp;
+  const Vec3 D(P, Q, R);
+  J = Vec3(a2 / P, b2 / Q, c2 / R).asDiagonal();
+  for (int r = 0; r < 3; ++r) J.row(r) -= (cp[r] / D[r]) * dt.transpose();
+  return true;
 }
 
 // WrapEllipsoid::wrapLine's fan in double: the sum of the unit vectors from the points

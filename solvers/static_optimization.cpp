@@ -64,20 +64,48 @@ struct IpoptFrame {
   int iterations = 0;
 };
 
-Bool ipopt_eval_f(Index n, Number* x, Bool, Number* f, UserDataPtr user) {
-  const IpoptFrame& F = *static_cast<IpoptFrame*>(user);
+// a frame's result from Ipopt's return status
+StaticOptimizationFrameResult ipopt_result(ApplicationReturnStatus st, const Eigen::VectorXd& x, double objective,
+                                           int iterations) {
+  StaticOptimizationFrameResult r;
+  r.x = x;
+  r.objective = objective;
+  r.iterations = iterations;
+  if (st == Solve_Succeeded || st == Solved_To_Acceptable_Level) {
+    r.status = StaticOptimizationFrameResult::Status::Success;
+  } else if (st == Maximum_Iterations_Exceeded) {
+    r.status = StaticOptimizationFrameResult::Status::MaxIterations;
+    r.message = "Ipopt stopped at its iteration limit";
+  } else if (st == Infeasible_Problem_Detected) {
+    r.status = StaticOptimizationFrameResult::Status::Infeasible;
+    r.message = "Ipopt: the problem is locally infeasible";
+  } else {
+    r.status = StaticOptimizationFrameResult::Status::Failure;
+    r.message = "Ipopt returned status " + std::to_string(static_cast<int>(st));
+  }
+  return r;
+}
+
+// the objective sum |x_i|^p and its gradient, for both Ipopt forms
+double sum_abs_pow(Index n, const Number* x, double p) {
   double sum = 0;
-  for (Index i = 0; i < n; ++i) sum += std::pow(std::abs(x[i]), F.p);
-  *f = sum;
+  for (Index i = 0; i < n; ++i) sum += std::pow(std::abs(x[i]), p);
+  return sum;
+}
+void grad_sum_abs_pow(Index n, const Number* x, double p, Number* g) {
+  for (Index i = 0; i < n; ++i) {
+    const double a = p * std::pow(std::abs(x[i]), p - 1);
+    g[i] = x[i] < 0 ? -a : a;
+  }
+}
+
+Bool ipopt_eval_f(Index n, Number* x, Bool, Number* f, UserDataPtr user) {
+  *f = sum_abs_pow(n, x, static_cast<IpoptFrame*>(user)->p);
   return TRUE;
 }
 
 Bool ipopt_eval_grad_f(Index n, Number* x, Bool, Number* g, UserDataPtr user) {
-  const IpoptFrame& F = *static_cast<IpoptFrame*>(user);
-  for (Index i = 0; i < n; ++i) {
-    const double a = F.p * std::pow(std::abs(x[i]), F.p - 1);
-    g[i] = x[i] < 0 ? -a : a;
-  }
+  grad_sum_abs_pow(n, x, static_cast<IpoptFrame*>(user)->p, g);
   return TRUE;
 }
 
@@ -126,19 +154,12 @@ struct OpenSimFrame {
 };
 
 Bool opensim_eval_f(Index n, Number* x, Bool, Number* f, UserDataPtr user) {
-  const OpenSimFrame& F = *static_cast<OpenSimFrame*>(user);
-  double sum = 0;
-  for (Index i = 0; i < n; ++i) sum += std::pow(std::abs(x[i]), F.p);
-  *f = sum;
+  *f = sum_abs_pow(n, x, static_cast<OpenSimFrame*>(user)->p);
   return TRUE;
 }
 
 Bool opensim_eval_grad_f(Index n, Number* x, Bool, Number* g, UserDataPtr user) {
-  const OpenSimFrame& F = *static_cast<OpenSimFrame*>(user);
-  for (Index i = 0; i < n; ++i) {
-    const double a = F.p * std::pow(std::abs(x[i]), F.p - 1);
-    g[i] = x[i] < 0 ? -a : a;
-  }
+  grad_sum_abs_pow(n, x, static_cast<OpenSimFrame*>(user)->p, g);
   return TRUE;
 }
 
@@ -329,22 +350,7 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve_optimum(const Stat
     }
     st = ip.solve(I.ipopt, x.data(), nullptr, &objective, nullptr, nullptr, nullptr, &frame);
   }
-  StaticOptimizationFrameResult r;
-  r.x = x;
-  r.objective = objective;
-  r.iterations = frame.iterations;
-  if (st == Solve_Succeeded || st == Solved_To_Acceptable_Level) {
-    r.status = StaticOptimizationFrameResult::Status::Success;
-  } else if (st == Maximum_Iterations_Exceeded) {
-    r.status = StaticOptimizationFrameResult::Status::MaxIterations;
-    r.message = "Ipopt stopped at its iteration limit";
-  } else if (st == Infeasible_Problem_Detected) {
-    r.status = StaticOptimizationFrameResult::Status::Infeasible;
-    r.message = "Ipopt: the problem is locally infeasible";
-  } else {
-    r.status = StaticOptimizationFrameResult::Status::Failure;
-    r.message = "Ipopt returned status " + std::to_string(static_cast<int>(st));
-  }
+  StaticOptimizationFrameResult r = ipopt_result(st, x, objective, frame.iterations);
   fill_violation(P, r, options_.feasibility_tolerance);
   impl_->last = r.x;
   return r;
@@ -410,23 +416,8 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve_opensim_ipopt(cons
     }
     st = ip.solve(I.opensim, x.data(), nullptr, &objective, nullptr, nullptr, nullptr, &frame);
   }
-  StaticOptimizationFrameResult r;
-  r.x = x;
-  r.objective = objective;
-  r.iterations = frame.iterations;
-  if (st == Solve_Succeeded || st == Solved_To_Acceptable_Level) {
-    r.status = StaticOptimizationFrameResult::Status::Success;
-  } else if (st == Maximum_Iterations_Exceeded) {
-    // OpenSim records this iterate all the same (after a warning)
-    r.status = StaticOptimizationFrameResult::Status::MaxIterations;
-    r.message = "Ipopt stopped at its iteration limit";
-  } else if (st == Infeasible_Problem_Detected) {
-    r.status = StaticOptimizationFrameResult::Status::Infeasible;
-    r.message = "Ipopt: the problem is locally infeasible";
-  } else {
-    r.status = StaticOptimizationFrameResult::Status::Failure;
-    r.message = "Ipopt returned status " + std::to_string(static_cast<int>(st));
-  }
+  // at the iteration limit OpenSim records the iterate all the same (after a warning)
+  StaticOptimizationFrameResult r = ipopt_result(st, x, objective, frame.iterations);
   // the violation in generalized forces, as the other methods report it; the status is Ipopt's
   fill_violation(P, r, std::numeric_limits<double>::infinity());
   I.last = r.x;

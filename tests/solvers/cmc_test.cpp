@@ -115,7 +115,8 @@ TEST(CmcMuscle, FiberVelocityInvertsForceVelocity) {
 // CMC's predictor follows the lengths L(q_exp(t') + δq), whose rate is ∂L/∂q · q̇_exp, while its
 // state's speeds carry the correction δq̇: the force at t1 takes MuscleWindow::force_speed,
 // which only a rigid tendon's force-velocity reads.
-TEST(CmcPredictor, ForceSpeedEntersOnlyTheRigidTendonForce) {
+// a Millard muscle of 1000 N, 0.1 m optimal fiber, 0.2 m tendon slack length
+Force millard_test_force(double pennation) {
   Force f;
   f.type = "Millard2012EquilibriumMuscle";
   f.name = "test";
@@ -123,8 +124,13 @@ TEST(CmcPredictor, ForceSpeedEntersOnlyTheRigidTendonForce) {
   f.max_isometric_force = 1000;
   f.optimal_fiber_length = 0.1;
   f.tendon_slack_length = 0.2;
-  f.pennation_angle_at_optimal = 0.1;
+  f.pennation_angle_at_optimal = pennation;
   f.max_contraction_velocity = 10;
+  return f;
+}
+
+TEST(CmcPredictor, ForceSpeedEntersOnlyTheRigidTendonForce) {
+  const Force f = millard_test_force(0.1);
   MuscleModel rigid = millard_finalized(muscle_model(f));
   rigid.ignore_tendon_compliance = true;
   const double lmt = 0.3, v_path = 0.05, v_state = -0.2;
@@ -182,14 +188,7 @@ TEST(CmcRoot, BrentFindsRootWithinTolerance) {
 // takes up the slack (the smallest whose force reaches kSlackTendonTargetForce), found here
 // independently by bisection on the predictor.
 TEST(CmcRoot, SlackMuscleTakesTheControlThatTakesUpItsSlack) {
-  Force f;
-  f.type = "Millard2012EquilibriumMuscle";
-  f.name = "test";
-  f.category = Force::Category::Muscle;
-  f.max_isometric_force = 1000;
-  f.optimal_fiber_length = 0.1;
-  f.tendon_slack_length = 0.2;
-  f.max_contraction_velocity = 10;
+  const Force f = millard_test_force(0.0);
   const MuscleModel m = millard_finalized(muscle_model(f));
   // held at a length where a 0.095 m fiber leaves the tendon 4 mm slack
   const double lmt = 0.2 + 0.091;
