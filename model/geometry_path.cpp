@@ -1272,13 +1272,12 @@ Vec3 point_location_B(const PathPoint& pp, const Eigen::VectorXd& q) {
   return p;
 }
 
-// whether coordinate k moves body b (a coordinate of b's joint or of an ancestor's)
-bool moves_body(const Model& model, int b, int k) {
+// marks the coordinates that move body b: those of its joint and of its ancestors' joints
+void mark_chain_coordinates(const Model& model, int b, std::vector<char>& moves) {
   for (; b > 0; b = model.bodies[b].parent) {
     const Joint& j = model.joints[b];
-    if (k >= j.q_start && k < j.q_start + j.nq) return true;
+    for (int k = j.q_start; k < j.q_start + j.nq; ++k) moves[k] = 1;
   }
-  return false;
 }
 
 // dL/dq_k of a wrapped path for up to N coordinates `coords` (-1 for unused slots): the path
@@ -1290,13 +1289,16 @@ void wrapped_length_gradient(const Model& model, const Workspace& ws, const Eige
                              const std::vector<int>& bodies, Eigen::Ref<Eigen::VectorXd> dL_dq) {
   using J = ceres::Jet<double, N>;
   std::vector<TransformT<J>> X_GB(model.bodies.size());
+  std::vector<char> moves(model.nq());
   for (int b : bodies) {
     const Transform& X = ws.X_GB[b];
     TransformT<J>& Y = X_GB[b];
     Y = cast_transform<J>(X);
+    std::fill(moves.begin(), moves.end(), 0);
+    mark_chain_coordinates(model, b, moves);
     for (int j = 0; j < N; ++j) {
       const int k = coords[j];
-      if (k < 0 || !moves_body(model, b, k)) continue;
+      if (k < 0 || !moves[k]) continue;
       const Vec3 w = ws.S_G.col(k).head<3>(), v = ws.S_G.col(k).tail<3>() + w.cross(X.p);
       const Mat3 dR = skew(w) * X.R;
       for (int r = 0; r < 3; ++r) {
@@ -1391,14 +1393,14 @@ void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::
     for (const PathWrap& pw : path.wraps) bodies.push_back(model.wrap_objects[pw.wrap_object].body);
     std::sort(bodies.begin(), bodies.end());
     bodies.erase(std::unique(bodies.begin(), bodies.end()), bodies.end());
+    std::vector<char> used(model.nq(), 0);
+    for (int b : bodies) mark_chain_coordinates(model, b, used);
+    for (const PathPoint& pp : path.points)
+      for (int a = 0; a < 3; ++a)
+        if (pp.moving[a] && pp.moving_coordinate[a] >= 0) used[pp.moving_coordinate[a]] = 1;
     std::vector<int> coords;
-    for (int k = 0; k < model.nq(); ++k) {
-      bool used = false;
-      for (int b : bodies) used = used || moves_body(model, b, k);
-      for (const PathPoint& pp : path.points)
-        for (int a = 0; a < 3; ++a) used = used || (pp.moving[a] && pp.moving_coordinate[a] == k);
-      if (used) coords.push_back(k);
-    }
+    for (int k = 0; k < model.nq(); ++k)
+      if (used[k]) coords.push_back(k);
     const int np = static_cast<int>(path.points.size());
     std::vector<char> active(np);
     for (int i = 0; i < np; ++i) active[i] = point_active(path.points[i], q);
