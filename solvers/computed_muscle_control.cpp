@@ -393,6 +393,7 @@ struct Runner {
     col.resize(nq);
     fext.assign(model.nbodies(), Vec6::Zero());
     R.actuators = so.actuators;
+    for (int j : so.actuators) R.actuator_names.push_back(model.forces[j].name);
     R.is_muscle = so.is_muscle;
     for (int i = 0; i < nq; ++i) {
       const Coordinate& c = model.coordinates[i];
@@ -434,9 +435,12 @@ struct Runner {
     if (!prob) return false;
     auto num = [&](const char* k, double v) { ip->num_option(prob, const_cast<char*>(k), v); };
     auto str = [&](const char* k, const char* v) { ip->str_option(prob, const_cast<char*>(k), const_cast<char*>(v)); };
-    for (const char* k : {"tol", "dual_inf_tol", "compl_inf_tol", "acceptable_tol", "acceptable_dual_inf_tol",
-                          "acceptable_compl_inf_tol", "constr_viol_tol", "acceptable_constr_viol_tol"})
+    // SimTK::InteriorPointOptimizer: the convergence tolerance (CMCTool sets it) on all but the
+    // constraint violation, which takes constraintTolerance (CMCTool leaves SimTK's 1e-4)
+    for (const char* k :
+         {"tol", "dual_inf_tol", "compl_inf_tol", "acceptable_tol", "acceptable_dual_inf_tol", "acceptable_compl_inf_tol"})
       num(k, O.optimizer_tolerance);
+    for (const char* k : {"constr_viol_tol", "acceptable_constr_viol_tol"}) num(k, 1e-4);
     ip->int_option(prob, const_cast<char*>("max_iter"), O.optimizer_max_iterations);
     ip->int_option(prob, const_cast<char*>("limited_memory_max_history"), 500);
     ip->int_option(prob, const_cast<char*>("print_level"), 0);
@@ -975,8 +979,11 @@ struct Runner {
         break;
       }
       const double t1 = std::min(t + T, t_final);
+      const CmcOptions::WindowHooks& hooks = O.window_hooks;
+      if (hooks.start) hooks.start(t, y, R);
       Eigen::VectorXd x;
       const bool feasible = compute_controls(t, T, y, x, why);
+      if (hooks.controls) hooks.controls(t, t1, x, R);
       if (!feasible) {
         fail(t, why);
         if (O.stop_on_infeasible) {
@@ -1002,6 +1009,7 @@ struct Runner {
       }
       y = integ.state();
       t = integ.time();
+      if (hooks.end) hooks.end(t, y, R);
       if (!y.allFinite()) {
         R.status = CmcResult::Status::Failure;
         R.message = "the state is not finite at t = " + std::to_string(t);

@@ -107,6 +107,8 @@ struct CmcProblem {
   std::function<void(double t, const Workspace& ws, std::vector<Vec6>& f_ext)> loads;
 };
 
+struct CmcResult;
+
 struct CmcOptions {
   /// The window T (s), OpenSim's cmc_time_window. Default 0.01.
   double time_window = 0.01;
@@ -140,6 +142,19 @@ struct CmcOptions {
   bool stop_on_infeasible = false;
   /// Wall-clock budget (s) of a run; <= 0: none. Default 600.
   double time_budget_s = 600;
+  /// Seeing and replacing what each window works with, to replay another tool's run window by
+  /// window (tests, diagnostics); each may be empty. `so_far` is the run up to here: its
+  /// state_labels (here including the unused fiber-length entries of rigid-tendon muscles)
+  /// and actuator_names name the vectors' entries.
+  struct WindowHooks {
+    /// the state the window [t, t_end] starts from, before its controls are computed
+    std::function<void(double t, Eigen::VectorXd& state, const CmcResult& so_far)> start;
+    /// the controls computed for the window (a muscle's excitation holds over the window; the
+    /// other actuators' controls go linearly from the previous window's to these)
+    std::function<void(double t, double t_end, Eigen::VectorXd& controls, const CmcResult& so_far)> controls;
+    /// the state integrated to the window's end
+    std::function<void(double t_end, const Eigen::VectorXd& state, const CmcResult& so_far)> end;
+  } window_hooks;
   /// Empty when valid, else why not.
   std::string validate() const;
 };
@@ -157,6 +172,7 @@ struct CmcResult {
   /// Actuators in ForceSet order (force indices): muscles and CoordinateActuator /
   /// PointActuator / TorqueActuator.
   std::vector<int> actuators;
+  std::vector<std::string> actuator_names;
   std::vector<bool> is_muscle;
   /// The simulated states at every integrator step: columns q (nq), q̇ (nq), then per muscle
   /// activation and fiber length (none for a Millard muscle with ignore_tendon_compliance),

@@ -6,6 +6,8 @@
 // tutorials against OpenSim 4.6's own runs of them (../opensim46).
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -28,6 +30,18 @@ void set_element(std::string& x, const std::string& tag, const std::string& v) {
   const auto a = x.rfind("<" + tag + ">"), b = x.rfind("</" + tag + ">");
   ASSERT_NE(a, std::string::npos) << tag;
   x.replace(a, b - a, "<" + tag + ">" + v);
+}
+
+// the row of `t` at time `time` (within 1e-7 s), or -1
+Eigen::Index row_at_time(const Table& t, double time) {
+  for (Eigen::Index r = 0; r < t.rows(); ++r)
+    if (std::abs(t.time[r] - time) < 1e-7) return r;
+  return -1;
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? std::nan("") : v[v.size() / 2];
 }
 
 struct CmcCase {
@@ -64,11 +78,102 @@ TEST(CmcReference, Arm26StatesWithinOpenSimTolerance) {
     // activation (measured 0.0120 with the exact moment arms over the wrap objects, 0.0115 with
     // tension along the wrapped path; 0.014 with OpenSim's Ipopt settings). The standard (2014)
     // has a jump of BICshort from 0.052 to 0.088 within 10 ms at 0.53 s, where BIClong flattens:
-    // its optimizer moved force between the two heads there, which cohort's optimum does not.
+    // before it, its BICshort is its warm-started Ipopt's stopping point below the optimum of
+    // the problem it poses, which it catches up with there (Arm26WindowByWindowAgainstStandard).
     // Held here to the measured figure so that any regression shows; the gap is reported.
     const double tol = r.label == "/forceset/BICshort/activation" ? 0.0125 : 0.01;
     EXPECT_LT(r.rms, tol) << r.label;
   }
+}
+
+// arm26_Setup_CMC.xml window by window: each window starts from the standard's state at its
+// start, and the activations cohort reaches at its end are compared with the standard's there.
+// This places the BICshort gap of the test above: from the standard's own states, cohort's
+// optimum raises BICshort at every window before 0.52 s (by 0.014 to 0.039) where the
+// standard's decays (0.072 to 0.052); from its state at 0.52 s cohort reaches the standard's
+// jump to 0.088 at 0.53 s (0.0888), and from there on follows it (BICshort within 0.003). The
+// standard's BICshort before 0.52 s is thus not the optimum of the problem it poses but its
+// warm-started Ipopt's stopping point (tolerance 1e-4, the previous window's forces as the
+// start), which catches up with the optimum at 0.53 s. Other activations: within 0.0095 of
+// the standard's at every window end (BIClong's steps are larger than the standard's).
+TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "arm26_core_tests" / "cmc";
+  const Table raw = read_sto((dir / "std_arm26_states.sto").string());
+  Table standard;
+  bool relabelled = false;
+  std::map<double, double> ours_bicshort, std_bicshort;  // at each window's end
+  double worst_other = 0;
+  std::string worst_other_at;
+  CmcOptions o;
+  o.window_hooks.start = [&](double t, Eigen::VectorXd& y, const CmcResult& so_far) {
+    if (!relabelled) {
+      Table labels;
+      labels.labels = so_far.state_labels;
+      standard = relabel_standard(raw, labels);
+      relabelled = true;
+    }
+    const Eigen::Index r = row_at_time(standard, t);
+    ASSERT_GE(r, 0) << "the standard has no state at " << t;
+    int replaced = 0;
+    for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) {
+      const int c = standard.column(so_far.state_labels[i]);
+      if (c >= 0) y[i] = standard.data(r, c), ++replaced;
+    }
+    EXPECT_EQ(replaced, 16) << t;
+  };
+  o.window_hooks.end = [&](double t_end, const Eigen::VectorXd& y, const CmcResult& so_far) {
+    const Eigen::Index r = row_at_time(standard, t_end);
+    ASSERT_GE(r, 0) << "the standard has no state at " << t_end;
+    for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) {
+      const std::string& l = so_far.state_labels[i];
+      const int c = standard.column(l);
+      if (c < 0 || !l.ends_with("/activation")) continue;
+      const double key = std::round(t_end * 100) / 100;
+      if (l == "/forceset/BICshort/activation") {
+        ours_bicshort[key] = y[i];
+        std_bicshort[key] = standard.data(r, c);
+      } else if (std::abs(y[i] - standard.data(r, c)) > worst_other) {
+        worst_other = std::abs(y[i] - standard.data(r, c));
+        worst_other_at = l + " at " + std::to_string(t_end);
+      }
+    }
+  };
+  RunToolOptions opt;
+  opt.out_dir = test::temp_dir("cmc_arm26_windows").string();
+  CmcRunSummary sum;
+  run_cmc_tool(SetupFile((dir / "arm26_Setup_CMC.xml").string()), opt, &o, &sum);
+  EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
+  ASSERT_TRUE(ours_bicshort.count(0.44) && ours_bicshort.count(0.53) && ours_bicshort.count(0.64));
+  for (const auto& [t, ours] : ours_bicshort) {
+    const double theirs = std_bicshort[t];
+    std::cout << "  " << t << " s: BICshort " << ours << " (standard " << theirs << ")\n";
+    if (t < 0.525) EXPECT_GT(ours - theirs, 0.01) << t;  // the optimum above the standard's stopping point
+    else EXPECT_NEAR(ours, theirs, 0.004) << t;
+  }
+  EXPECT_GT(std_bicshort[0.53] - std_bicshort[0.52], 0.03);  // the standard's jump
+  std::cout << "  other activations: worst " << worst_other << " (" << worst_other_at << ")\n";
+  EXPECT_LT(worst_other, 0.012);
+
+  // With OpenSim's own optimizer and settings (FastSolver::OpenSimIpopt: Ipopt, L-BFGS, tolerance
+  // 1e-4, warm started from the previous window's forces and multipliers) from the same states,
+  // BICshort decays before 0.52 s as the standard's does, and reaches the standard's 0.052 at
+  // 0.52 s (measured 0.0861 at 0.44 s down to 0.0536 at 0.52 s, each window lower than the last);
+  // this Ipopt (Debian's 3.11.9) does not make the catch-up at 0.53 s that OpenSim's does.
+  o.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
+  ours_bicshort.clear();
+  opt.out_dir = test::temp_dir("cmc_arm26_windows_ipopt").string();
+  run_cmc_tool(SetupFile((dir / "arm26_Setup_CMC.xml").string()), opt, &o, &sum);
+  EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
+  ASSERT_TRUE(ours_bicshort.count(0.44) && ours_bicshort.count(0.52));
+  double before = 1;
+  for (const auto& [t, ours] : ours_bicshort) {
+    if (t > 0.525) break;
+    std::cout << "  OpenSim's Ipopt, " << t << " s: BICshort " << ours << " (standard " << std_bicshort[t] << ")\n";
+    EXPECT_LT(ours, before) << t;
+    before = ours;
+  }
+  EXPECT_NEAR(ours_bicshort[0.52], std_bicshort[0.52], 0.003);
 }
 
 TEST(CmcReference, Arm26EmgDrivenWithinOpenSimTolerance) {
@@ -364,10 +469,12 @@ double value_at_or_before(const Table& t, const std::string& label, double time)
 // (all others <= 0.098). Those two are in the stance phases' ankle co-contraction, where both
 // OpenSim and cohort alternate tib_ant and soleus/gastroc between near 0.02 and 1 from window
 // to window (a period-2 cycle of the 0.01 s windows): which window takes which side there
-// follows the optimizer's last digits (OpenSim's loose Ipopt optimum against the exact QP; run
-// with OpenSim's Ipopt settings instead, tib_ant_r came out 0.170), so they are held at their
-// measured figures so that a regression shows, and the gap is reported. Coordinates: worst
-// 0.24° (ankle_angle_r).
+// follows the controls' last digits: the same run with the root solver's tolerance at 3.9e-3
+// instead of OpenSim's 4e-3 differs from this one by activation RMS 0.22 (tib_ant_l), with
+// the predictor's accuracy at 1e-7 by 0.24 (bench/cmc_sensitivity_bench.cpp), while window by
+// window, from OpenSim's states, the controls agree within 0.002 in the median window (the
+// test below). So they are held at their measured figures so that a regression shows, and the
+// gap is reported. Coordinates: worst 0.24° (ankle_angle_r).
 TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
@@ -401,6 +508,97 @@ TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
   const WalkCheck w = check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto",
                                  {{"tib_ant_l", 0.16}, {"tib_ant_r", 0.14}});
   EXPECT_LE(w.worst_coordinate, 0.3);
+}
+
+// The whole gait10dof18musc walk window by window against OpenSim 4.6's run of it: every window
+// starts from OpenSim's state at its start; the controls cohort computes from that state are
+// compared with OpenSim's for the window and then replaced by them, and the state cohort
+// integrates to the window's end is compared with OpenSim's there. Each window's controller
+// and simulation are so checked on their own, free of the closed loop, which amplifies
+// differences far below these (see the whole-walk test above: the same run with a root
+// tolerance of 3.9e-3 instead of 4e-3 differs from itself by activation RMS 0.22).
+// Measured: muscle controls from OpenSim's states within 0.002 of OpenSim's in the median
+// window (half the root solver's tolerance, where both stop), 0.041 at worst (hamstrings_l at
+// 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber length 1.2e-4
+// (relative).
+TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
+  REQUIRE_REFERENCE();
+  const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
+  const fs::path std46 = test::reference46_dir() / "gait10dof18musc_walk" / "cmc";
+  if (!fs::exists(std46 / "walk_subject_states.sto")) GTEST_SKIP() << "needs " << std46;
+  const Table S = read_sto((std46 / "walk_subject_states.sto").string());
+  const Table C = read_sto((std46 / "walk_subject_controls.sto").string());
+  std::vector<double> control_gap;  // per window: the largest muscle control difference
+  double worst_control = 0, worst_q = 0, worst_u = 0, worst_a = 0, worst_l = 0;
+  std::string worst_control_at;
+  int started = 0, ended = 0;
+  CmcOptions o;
+  // OpenSim's value of a state column at a row, the column found by the state's label
+  auto take = [&](Eigen::Index r, const std::string& label, double& v) {
+    const int c = S.column(label);
+    if (c < 0) return false;
+    v = S.data(r, c);
+    return true;
+  };
+  o.window_hooks.start = [&](double t, Eigen::VectorXd& y, const CmcResult& so_far) {
+    const Eigen::Index r = row_at_time(S, t);
+    ASSERT_GE(r, 0) << "OpenSim 4.6 has no state at " << t;
+    int replaced = 0;
+    for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) replaced += take(r, so_far.state_labels[i], y[i]);
+    EXPECT_EQ(replaced, 56) << t;  // 10 coordinates, 10 speeds, 18 × (activation, fiber length)
+    ++started;
+  };
+  o.window_hooks.controls = [&](double t, double t_end, Eigen::VectorXd& x, const CmcResult& so_far) {
+    // OpenSim's controls file has a row at each integrator step; the one at the window's end
+    // holds the window's controls (a muscle's excitation over the window, the others' value
+    // at its end)
+    const Eigen::Index r = row_at_time(C, t_end);
+    ASSERT_GE(r, 0) << "OpenSim 4.6 has no controls at " << t_end;
+    double gap = 0;
+    for (std::size_t j = 0; j < so_far.actuator_names.size(); ++j) {
+      const int c = C.column(so_far.actuator_names[j]);
+      ASSERT_GE(c, 0) << so_far.actuator_names[j];
+      if (so_far.is_muscle[j] && std::abs(x[j] - C.data(r, c)) > gap) {
+        gap = std::abs(x[j] - C.data(r, c));
+        if (gap > worst_control) worst_control = gap, worst_control_at = so_far.actuator_names[j] + " at " + std::to_string(t);
+      }
+      x[j] = C.data(r, c);
+    }
+    control_gap.push_back(gap);
+  };
+  o.window_hooks.end = [&](double t_end, const Eigen::VectorXd& y, const CmcResult& so_far) {
+    const Eigen::Index r = row_at_time(S, t_end);
+    ASSERT_GE(r, 0) << "OpenSim 4.6 has no state at " << t_end;
+    for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) {
+      const std::string& l = so_far.state_labels[i];
+      double v;
+      if (!take(r, l, v)) continue;
+      const double d = std::abs(y[i] - v);
+      if (l.ends_with("/value")) worst_q = std::max(worst_q, d);
+      else if (l.ends_with("/speed")) worst_u = std::max(worst_u, d);
+      else if (l.ends_with("/activation")) worst_a = std::max(worst_a, d);
+      else if (l.ends_with("/fiber_length")) worst_l = std::max(worst_l, d / v);
+    }
+    ++ended;
+  };
+  RunToolOptions opt;
+  opt.out_dir = test::temp_dir("cmc_gait10dof18musc_windows").string();
+  opt.model = (dir / "subject01.osim").string();
+  CmcRunSummary sum;
+  run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, &o, &sum);
+  EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
+  EXPECT_EQ(started, 126);
+  EXPECT_EQ(ended, 126);
+  const double med = median(control_gap);
+  std::cout << "  muscle controls from OpenSim's states: median window " << med << ", worst " << worst_control << " ("
+            << worst_control_at << ")\n  window ends: q " << worst_q << " rad, u " << worst_u << " rad/s, activation "
+            << worst_a << ", fiber length " << worst_l << " (relative)\n";
+  EXPECT_LT(med, 0.005);
+  EXPECT_LT(worst_control, 0.06);
+  EXPECT_LT(worst_q, 1e-4);
+  EXPECT_LT(worst_u, 0.01);
+  EXPECT_LT(worst_a, 2e-4);
+  EXPECT_LT(worst_l, 2e-4);
 }
 
 // gait2354_walk (Thelen muscles, ControlSet constraints, 23 tasks, 77 actuators):
