@@ -363,8 +363,7 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   states.labels = R.state_labels;
   states.data = R.states;
   const std::string states_path = write(states, "_states.sto");
-  std::vector<std::string> act_names;
-  for (int j : R.actuators) act_names.push_back(model.forces[j].name);
+  const std::vector<std::string>& act_names = R.actuator_names;
   Table controls;
   controls.name = "ControlSet";
   controls.time = R.control_time;

@@ -436,11 +436,11 @@ struct Runner {
     auto num = [&](const char* k, double v) { ip->num_option(prob, const_cast<char*>(k), v); };
     auto str = [&](const char* k, const char* v) { ip->str_option(prob, const_cast<char*>(k), const_cast<char*>(v)); };
     // SimTK::InteriorPointOptimizer: the convergence tolerance (CMCTool sets it) on all but the
-    // constraint violation, which takes constraintTolerance (CMCTool leaves SimTK's 1e-4)
+    // constraint violation, which takes SimTK's constraintTolerance
     for (const char* k :
          {"tol", "dual_inf_tol", "compl_inf_tol", "acceptable_tol", "acceptable_dual_inf_tol", "acceptable_compl_inf_tol"})
       num(k, O.optimizer_tolerance);
-    for (const char* k : {"constr_viol_tol", "acceptable_constr_viol_tol"}) num(k, 1e-4);
+    for (const char* k : {"constr_viol_tol", "acceptable_constr_viol_tol"}) num(k, kSimTKConstraintTolerance);
     ip->int_option(prob, const_cast<char*>("max_iter"), O.optimizer_max_iterations);
     ip->int_option(prob, const_cast<char*>("limited_memory_max_history"), 500);
     ip->int_option(prob, const_cast<char*>("print_level"), 0);

@@ -172,6 +172,7 @@ struct CmcResult {
   /// Actuators in ForceSet order (force indices): muscles and CoordinateActuator /
   /// PointActuator / TorqueActuator.
   std::vector<int> actuators;
+  /// Their names (the columns of _controls.sto and _Actuation_force.sto).
   std::vector<std::string> actuator_names;
   std::vector<bool> is_muscle;
   /// The simulated states at every integrator step: columns q (nq), q̇ (nq), then per muscle

@@ -395,7 +395,7 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve_opensim_ipopt(cons
       auto num = [&](const char* k, double v) { ip.num_option(I.opensim, const_cast<char*>(k), v); };
       auto integer = [&](const char* k, int v) { ip.int_option(I.opensim, const_cast<char*>(k), v); };
       // SimTK::InteriorPointOptimizer::optimize with StaticOptimization::record's settings
-      const double conv = options_.tolerance, constr = 1e-4;  // constraintTolerance: SimTK's default
+      const double conv = options_.tolerance, constr = kSimTKConstraintTolerance;
       num("tol", conv);
       num("dual_inf_tol", conv);
       num("constr_viol_tol", constr);

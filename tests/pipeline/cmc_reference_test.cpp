@@ -39,6 +39,15 @@ Eigen::Index row_at_time(const Table& t, double time) {
   return -1;
 }
 
+// copies the row `r` of `t` into the entries of `y` whose label (`labels`) is a column of `t`;
+// returns how many
+int state_from(const Table& t, Eigen::Index r, const std::vector<std::string>& labels, Eigen::VectorXd& y) {
+  int copied = 0;
+  for (std::size_t i = 0; i < labels.size(); ++i)
+    if (const int c = t.column(labels[i]); c >= 0) y[i] = t.data(r, c), ++copied;
+  return copied;
+}
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? std::nan("") : v[v.size() / 2];
@@ -115,12 +124,7 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
     }
     const Eigen::Index r = row_at_time(standard, t);
     ASSERT_GE(r, 0) << "the standard has no state at " << t;
-    int replaced = 0;
-    for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) {
-      const int c = standard.column(so_far.state_labels[i]);
-      if (c >= 0) y[i] = standard.data(r, c), ++replaced;
-    }
-    EXPECT_EQ(replaced, 16) << t;
+    EXPECT_EQ(state_from(standard, r, so_far.state_labels, y), 16) << t;
   };
   o.window_hooks.end = [&](double t_end, const Eigen::VectorXd& y, const CmcResult& so_far) {
     const Eigen::Index r = row_at_time(standard, t_end);
@@ -533,19 +537,11 @@ TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   std::string worst_control_at;
   int started = 0, ended = 0;
   CmcOptions o;
-  // OpenSim's value of a state column at a row, the column found by the state's label
-  auto take = [&](Eigen::Index r, const std::string& label, double& v) {
-    const int c = S.column(label);
-    if (c < 0) return false;
-    v = S.data(r, c);
-    return true;
-  };
   o.window_hooks.start = [&](double t, Eigen::VectorXd& y, const CmcResult& so_far) {
     const Eigen::Index r = row_at_time(S, t);
     ASSERT_GE(r, 0) << "OpenSim 4.6 has no state at " << t;
-    int replaced = 0;
-    for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) replaced += take(r, so_far.state_labels[i], y[i]);
-    EXPECT_EQ(replaced, 56) << t;  // 10 coordinates, 10 speeds, 18 × (activation, fiber length)
+    // 10 coordinates, 10 speeds, 18 × (activation, fiber length)
+    EXPECT_EQ(state_from(S, r, so_far.state_labels, y), 56) << t;
     ++started;
   };
   o.window_hooks.controls = [&](double t, double t_end, Eigen::VectorXd& x, const CmcResult& so_far) {
@@ -569,10 +565,12 @@ TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   o.window_hooks.end = [&](double t_end, const Eigen::VectorXd& y, const CmcResult& so_far) {
     const Eigen::Index r = row_at_time(S, t_end);
     ASSERT_GE(r, 0) << "OpenSim 4.6 has no state at " << t_end;
+    Eigen::VectorXd theirs = Eigen::VectorXd::Constant(y.size(), std::nan(""));
+    state_from(S, r, so_far.state_labels, theirs);
     for (std::size_t i = 0; i < so_far.state_labels.size(); ++i) {
       const std::string& l = so_far.state_labels[i];
-      double v;
-      if (!take(r, l, v)) continue;
+      const double v = theirs[i];
+      if (std::isnan(v)) continue;
       const double d = std::abs(y[i] - v);
       if (l.ends_with("/value")) worst_q = std::max(worst_q, d);
       else if (l.ends_with("/speed")) worst_u = std::max(worst_u, d);
