@@ -143,14 +143,15 @@ int run_cli(int argc, char** argv) {
   std::string setup_path;
   RunToolOptions rt;
   auto* run_tool_cmd = app.add_subcommand(
-      "run-tool", "run one OpenSim setup file (ScaleTool, InverseKinematicsTool, InverseDynamicsTool, AnalyzeTool with StaticOptimization), like opensim-cmd run-tool");
+      "run-tool", "run one OpenSim setup file (ScaleTool, InverseKinematicsTool, InverseDynamicsTool, AnalyzeTool with StaticOptimization, CMCTool), like opensim-cmd run-tool");
   run_tool_cmd->add_option("SETUP", setup_path, "the setup file (.xml)")->required();
   run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
   run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
-  run_tool_cmd->add_flag("--opensim-ipopt", rt.so_opensim_ipopt,
-                         "static optimization: solve each frame with OpenSim's own Ipopt problem and settings (its results to "
-                         "its regression tolerances, about 10 ms per frame) instead of the central path at the setup's "
-                         "optimizer_convergence_criterion (tens of microseconds)");
+  run_tool_cmd->add_flag("--opensim-ipopt", rt.opensim_ipopt,
+                         "solve as OpenSim does, with its own Ipopt problem and settings (its results to its regression "
+                         "tolerances): static optimization each frame (about 10 ms per frame) instead of the central path at "
+                         "the setup's optimizer_convergence_criterion (tens of microseconds); CMC's fast target each window, "
+                         "warm started from the last (about 4 times slower), instead of its exact optimum");
 
   // the batch service (DESIGN.md §4)
   std::string manifest_path, db_arg, shard_arg;

@@ -212,6 +212,7 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   rep.tool = setup.tool();
   CmcSetup s = read_cmc_setup(setup, overrides ? *overrides : CmcOptions{});
   if (final_time < s.final_time) s.final_time = final_time;
+  if (opt.opensim_ipopt) s.options.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
   ToolContext ctx(setup, opt, rep);
   const Model model = ctx.load_model(s.model_file, s.force_set_files, s.replace_force_set);
   const int nq = model.nq();

@@ -165,7 +165,7 @@ Model with_coordinate_actuators_only(const Model& in) {
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt) {
   return run_static_optimization_tool(setup, opt, nullptr, nullptr,
-                                      opt.so_opensim_ipopt ? SoSolve::OpenSimIpopt : SoSolve::CentralPath);
+                                      opt.opensim_ipopt ? SoSolve::OpenSimIpopt : SoSolve::CentralPath);
 }
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt, const MuscleKind* as,

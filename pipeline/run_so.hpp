@@ -39,7 +39,7 @@ enum class SoSolve {
 /// in the results directory. `as`, when given, re-types every muscle (OpenSim's
 /// testStaticOptimization runs arm26 as Millard2012EquilibriumMuscle that way). The first form
 /// (`cohort run-tool`) solves by SoSolve::CentralPath, or OpenSimIpopt with
-/// options.so_opensim_ipopt (`--opensim-ipopt`); the second as `how` says.
+/// options.opensim_ipopt (`--opensim-ipopt`); the second as `how` says.
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options);
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options,
                                            const MuscleKind* as, StaticOptimizationRunSummary* summary,

@@ -12,9 +12,12 @@ struct RunToolOptions {
   std::string out_dir;  ///< "" to write where the setup says
   std::string model;    ///< "" to use the setup's model_file
   std::ostream* log = nullptr;  ///< progress and warnings (nullptr: silent)
-  /// AnalyzeTool's static optimization: each frame by OpenSim's own Ipopt problem and settings
-  /// (SoSolve::OpenSimIpopt) instead of the central path at the setup's convergence criterion
-  bool so_opensim_ipopt = false;
+  /// `--opensim-ipopt`: OpenSim's own Ipopt problem and settings (SimTK::InteriorPointOptimizer's,
+  /// solvers/ipopt_library.hpp) in AnalyzeTool's static optimization (each frame;
+  /// SoSolve::OpenSimIpopt, instead of the central path at the setup's convergence criterion) and
+  /// in CMCTool's fast target (each window, warm started from the last; FastSolver::OpenSimIpopt,
+  /// instead of the exact optimum)
+  bool opensim_ipopt = false;
 };
 
 /// What a run produced.

@@ -274,8 +274,10 @@ bool dual_newton_qp(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Ei
 // the linear constraints w (q̈* − q̈(f)) = 0, L-BFGS Hessian (limited-memory, history 500),
 // convergence and constraint tolerances 1e-4, adaptive μ, obj_scaling_factor 1,
 // nlp_scaling_max_gradient 100, started from the previous window's forces and multipliers
-// (CMCTool's settings of SimTK::Optimizer's InteriorPoint). Its loose optimum, not the exact
-// one, is what OpenSim's results carry. Ipopt is opened with dlopen, as static optimization
+// (CMCTool's settings of SimTK::Optimizer's InteriorPoint), μ's floor and the warm start's push
+// as in the Ipopt Simbody bundles (add_simtk_ipopt_options). Its loose optimum, not the exact
+// one, is what OpenSim's results carry: on arm26 its BICshort stays below the optimum until
+// 0.53 s, then catches up within a window, as the standard's does. Ipopt is opened with dlopen, as static optimization
 // opens it (solvers/ipopt_library.hpp).
 
 // Ipopt when it can be opened, else nullptr (the exact QP is used then); the caller holds
@@ -433,30 +435,23 @@ struct Runner {
     IpoptProblem prob = ip->create(n, xl.data(), xu.data(), m, gl.data(), gu.data(), n * m, 0, 0, &ft_f, &ft_g,
                                    &ft_grad, &ft_jac, &ft_h);
     if (!prob) return false;
-    auto num = [&](const char* k, double v) { ip->num_option(prob, const_cast<char*>(k), v); };
-    auto str = [&](const char* k, const char* v) { ip->str_option(prob, const_cast<char*>(k), const_cast<char*>(v)); };
-    // SimTK::InteriorPointOptimizer: the convergence tolerance (CMCTool sets it) on all but the
-    // constraint violation, which takes SimTK's constraintTolerance
-    for (const char* k :
-         {"tol", "dual_inf_tol", "compl_inf_tol", "acceptable_tol", "acceptable_dual_inf_tol", "acceptable_compl_inf_tol"})
-      num(k, O.optimizer_tolerance);
-    for (const char* k : {"constr_viol_tol", "acceptable_constr_viol_tol"}) num(k, kSimTKConstraintTolerance);
-    ip->int_option(prob, const_cast<char*>("max_iter"), O.optimizer_max_iterations);
-    ip->int_option(prob, const_cast<char*>("limited_memory_max_history"), 500);
-    ip->int_option(prob, const_cast<char*>("print_level"), 0);
-    str("mu_strategy", "adaptive");
-    str("hessian_approximation", "limited-memory");
-    str("sb", "yes");
-    num("obj_scaling_factor", 1);
-    num("nlp_scaling_max_gradient", 100);
     const bool warm = ipopt_warm && mult_lo.size() == n && mult_g.size() == m;
-    if (warm) str("warm_start_init_point", "yes");
     if (!warm) {
       mult_g = Eigen::VectorXd::Zero(m);
       mult_lo = Eigen::VectorXd::Zero(n);
       mult_hi = Eigen::VectorXd::Zero(n);
     }
     Eigen::VectorXd x = f_prev.size() == n ? f_prev : Eigen::VectorXd::Zero(n);
+    // CMCTool's settings of SimTK::Optimizer (ipopt_library.hpp); Ipopt scales the objective by
+    // its gradient at the start as given, fixed variables (xl = xu) left out
+    SimTKIpoptSettings simtk;
+    simtk.tolerance = O.optimizer_tolerance;
+    simtk.max_iterations = O.optimizer_max_iterations;
+    simtk.max_gradient = 100;
+    for (Index j = 0; j < n; ++j)
+      if (xl[j] < xu[j]) simtk.start_gradient = std::max(simtk.start_gradient, std::abs(2 * x[j] * T.recip_F2[j] + T.linear[j]));
+    simtk.warm_start = warm;
+    add_simtk_ipopt_options(*ip, prob, simtk);
     double obj = 0;
     const ApplicationReturnStatus st =
         ip->solve(prob, x.data(), nullptr, &obj, mult_g.data(), mult_lo.data(), mult_hi.data(), &T);

@@ -116,8 +116,10 @@ struct CmcOptions {
   bool use_fast_target = true;
   /// How the fast target is solved: exactly (the dense QP of static_optimization.hpp; default,
   /// fast), or as OpenSim does (Ipopt with L-BFGS to `optimizer_tolerance`, warm started from
-  /// the previous window: OpenSim's results carry that loose optimum; about 10× slower). A
-  /// window where Ipopt fails (or a process without Ipopt) takes the exact QP.
+  /// the previous window's forces and multipliers, with the defaults of the Ipopt Simbody
+  /// bundles, solvers/ipopt_library.hpp: OpenSim's results carry that loose optimum, which can
+  /// stay below the optimum for several windows and catch up at once; 5–15× slower). A window
+  /// where Ipopt fails (or a process without Ipopt) takes the exact QP.
   enum class FastSolver { OpenSimIpopt, ExactQP };
   FastSolver fast_solver = FastSolver::ExactQP;
   /// optimization_convergence_tolerance and optimizer_max_iterations of the setup

@@ -235,6 +235,33 @@ const IpoptLibrary& ipopt_library() {
   return lib;
 }
 
+void add_simtk_ipopt_options(const IpoptLibrary& ip, IpoptProblem problem, const SimTKIpoptSettings& s) {
+  auto num = [&](const char* k, double v) { ip.num_option(problem, const_cast<char*>(k), v); };
+  auto str = [&](const char* k, const char* v) { ip.str_option(problem, const_cast<char*>(k), const_cast<char*>(v)); };
+  auto integer = [&](const char* k, int v) { ip.int_option(problem, const_cast<char*>(k), v); };
+  for (const char* k :
+       {"tol", "dual_inf_tol", "compl_inf_tol", "acceptable_tol", "acceptable_dual_inf_tol", "acceptable_compl_inf_tol"})
+    num(k, s.tolerance);
+  for (const char* k : {"constr_viol_tol", "acceptable_constr_viol_tol"}) num(k, kSimTKConstraintTolerance);
+  integer("max_iter", s.max_iterations);
+  str("mu_strategy", "adaptive");
+  str("hessian_approximation", "limited-memory");
+  integer("limited_memory_max_history", 500);
+  integer("print_level", 0);
+  str("sb", "yes");
+  num("obj_scaling_factor", 1);
+  num("nlp_scaling_max_gradient", s.max_gradient);
+  // Ipopt 3.2.2's defaults (IpAdaptiveMuUpdate, IpWarmStartIterateInitializer, IpGradientScaling)
+  const double df = s.start_gradient > s.max_gradient ? s.max_gradient / s.start_gradient : 1.0;
+  constexpr double barrier_tol_factor = 10;  // the same default in both versions
+  num("mu_min", std::min(s.tolerance, df * s.tolerance) / (barrier_tol_factor + 1));
+  if (s.warm_start) {
+    str("warm_start_init_point", "yes");
+    num("warm_start_bound_push", 1e-3);
+    num("warm_start_bound_frac", 1e-3);
+  }
+}
+
 // Debian's Ipopt solves its linear systems with sequential MUMPS, which keeps global state and
 // is not thread-safe: every Ipopt call of the process goes through this lock (the parallel
 // workers of a batch run then take turns for the frames that reach Ipopt).
@@ -391,27 +418,13 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve_opensim_ipopt(cons
       I.opensim_m = m;
       I.opensim_lower = xl;
       I.opensim_upper = xu;
-      auto str = [&](const char* k, const char* v) { ip.str_option(I.opensim, const_cast<char*>(k), const_cast<char*>(v)); };
-      auto num = [&](const char* k, double v) { ip.num_option(I.opensim, const_cast<char*>(k), v); };
-      auto integer = [&](const char* k, int v) { ip.int_option(I.opensim, const_cast<char*>(k), v); };
-      // SimTK::InteriorPointOptimizer::optimize with StaticOptimization::record's settings
-      const double conv = options_.tolerance, constr = kSimTKConstraintTolerance;
-      num("tol", conv);
-      num("dual_inf_tol", conv);
-      num("constr_viol_tol", constr);
-      num("compl_inf_tol", conv);
-      num("acceptable_tol", conv);
-      num("acceptable_dual_inf_tol", conv);
-      num("acceptable_constr_viol_tol", constr);
-      num("acceptable_compl_inf_tol", conv);
-      integer("max_iter", options_.max_iterations);
-      str("mu_strategy", "adaptive");
-      str("hessian_approximation", "limited-memory");
-      integer("limited_memory_max_history", 500);
-      integer("print_level", 0);
-      str("sb", "yes");
-      num("obj_scaling_factor", 1);
-      num("nlp_scaling_max_gradient", 1);
+      // SimTK::InteriorPointOptimizer::optimize with StaticOptimization::record's settings; the
+      // start is zero, where the objective's gradient is zero (df = 1)
+      SimTKIpoptSettings simtk;
+      simtk.tolerance = options_.tolerance;
+      simtk.max_iterations = options_.max_iterations;
+      simtk.max_gradient = 1;
+      add_simtk_ipopt_options(ip, I.opensim, simtk);
       ip.intermediate(I.opensim, opensim_intermediate);
     }
     st = ip.solve(I.opensim, x.data(), nullptr, &objective, nullptr, nullptr, nullptr, &frame);

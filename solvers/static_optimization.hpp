@@ -35,8 +35,9 @@
 // are newtons off the optimum (gait10dof18musc so_spring: the standard's objective exceeds the
 // optimum of the same problem in every frame, by 4.5e-5 to 3.6e-4, while meeting the
 // constraints to 1e-4 rad/s²). Two ways to land where OpenSim lands:
-// - Method::OpenSimIpopt: that very problem and those settings on Debian's Ipopt (3.11.9) —
-//   every OpenSim standard within its tolerances (so_spring 2.26 N over the whole setup);
+// - Method::OpenSimIpopt: that very problem and those settings on Debian's Ipopt (3.11.9), μ's
+//   floor as in the Ipopt Simbody bundles (solvers/ipopt_library.hpp) — every OpenSim standard
+//   within its tolerances (so_spring 2.03 N over the whole setup);
 //   about 12 ms per frame, nearly all of it Ipopt's and MUMPS's set-up per solve (getrusage
 //   timers, option tables, MUMPS initialisation), 8 to 11 iterations.
 // - opensim_convergence_criterion > 0 (any method): the optimum moved to the central path at

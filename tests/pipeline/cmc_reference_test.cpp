@@ -58,11 +58,12 @@ struct CmcCase {
   std::vector<test::ColumnRms> rms;
 };
 
-CmcCase run_case(const std::string& setup_file, const std::string& tag) {
+CmcCase run_case(const std::string& setup_file, const std::string& tag, bool opensim_ipopt = false) {
   const fs::path dir = test::reference_dir() / "arm26_core_tests" / "cmc";
   const fs::path out = test::temp_dir(tag);
   RunToolOptions opt;
   opt.out_dir = out.string();
+  opt.opensim_ipopt = opensim_ipopt;
   CmcCase c;
   run_cmc_tool(SetupFile((dir / setup_file).string()), opt, nullptr, &c.summary);
   const Table result = read_sto(c.summary.states_file);
@@ -75,21 +76,36 @@ CmcCase run_case(const std::string& setup_file, const std::string& tag) {
   return c;
 }
 
-TEST(CmcReference, Arm26StatesWithinOpenSimTolerance) {
+// testCMCArm26_Thelen: rms_tols 0.01 on every state, with OpenSim's own optimizer (`run-tool
+// --opensim-ipopt`: Ipopt, L-BFGS, tolerance 1e-4, each window warm started from the last, with
+// the defaults of the Ipopt that Simbody bundles, solvers/ipopt_library.hpp). OpenSim 4.6 here:
+// worst 0.0053.
+TEST(CmcReference, Arm26StatesWithinOpenSimToleranceWithOpenSimIpopt) {
   REQUIRE_REFERENCE();
-  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26");
+  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26_ipopt", true);
   EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
   EXPECT_TRUE(c.summary.failures.empty());
   ASSERT_EQ(c.rms.size(), 16u);  // 2 coordinates, 2 speeds, 6 × (activation, fiber length)
   for (const auto& r : c.rms) {
     EXPECT_GT(r.n, 100) << r.label;
-    // testCMCArm26_Thelen: rms_tols 0.01 on every state. Not reached on one column: BICshort's
-    // activation (measured 0.0120 with the exact moment arms over the wrap objects, 0.0115 with
-    // tension along the wrapped path; 0.014 with OpenSim's Ipopt settings). The standard (2014)
-    // has a jump of BICshort from 0.052 to 0.088 within 10 ms at 0.53 s, where BIClong flattens:
-    // before it, its BICshort is its warm-started Ipopt's stopping point below the optimum of
-    // the problem it poses, which it catches up with there (Arm26WindowByWindowAgainstStandard).
-    // Held here to the measured figure so that any regression shows; the gap is reported.
+    EXPECT_LT(r.rms, 0.01) << r.label;
+  }
+}
+
+// The same setup by the default solver, the exact optimum of each window's problem: within 0.01
+// on every state but BICshort's activation (measured 0.0120). The standard (2014) has a jump of
+// BICshort from 0.052 to 0.088 within 10 ms at 0.53 s, where BIClong flattens: before it, its
+// BICshort is its warm-started Ipopt's stopping point below the optimum of the problem it poses,
+// which it catches up with there (Arm26WindowByWindowAgainstStandard). Held to the measured
+// figure so that any regression shows.
+TEST(CmcReference, Arm26StatesExactOptimum) {
+  REQUIRE_REFERENCE();
+  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26");
+  EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
+  EXPECT_TRUE(c.summary.failures.empty());
+  ASSERT_EQ(c.rms.size(), 16u);
+  for (const auto& r : c.rms) {
+    EXPECT_GT(r.n, 100) << r.label;
     const double tol = r.label == "/forceset/BICshort/activation" ? 0.0125 : 0.01;
     EXPECT_LT(r.rms, tol) << r.label;
   }
@@ -97,23 +113,28 @@ TEST(CmcReference, Arm26StatesWithinOpenSimTolerance) {
 
 // arm26_Setup_CMC.xml window by window: each window starts from the standard's state at its
 // start, and the activations cohort reaches at its end are compared with the standard's there.
-// This places the BICshort gap of the test above: from the standard's own states, cohort's
-// optimum raises BICshort at every window before 0.52 s (by 0.014 to 0.039) where the
-// standard's decays (0.072 to 0.052); from its state at 0.52 s cohort reaches the standard's
-// jump to 0.088 at 0.53 s (0.0888), and from there on follows it (BICshort within 0.003). The
-// standard's BICshort before 0.52 s is thus not the optimum of the problem it poses but its
-// warm-started Ipopt's stopping point (tolerance 1e-4, the previous window's forces as the
-// start), which catches up with the optimum at 0.53 s. Other activations: within 0.0095 of
-// the standard's at every window end (BIClong's steps are larger than the standard's).
+// This places the BICshort gap of the exact optimum (Arm26StatesExactOptimum): from the
+// standard's own states, the optimum raises BICshort at every window before 0.52 s (by 0.014 to
+// 0.039) where the standard's decays (0.072 to 0.052); from its state at 0.52 s it reaches the
+// standard's jump to 0.088 at 0.53 s (0.0888), and from there on follows it (BICshort within
+// 0.003). Other activations: within 0.0096 of the standard's at every window end (BIClong's
+// steps are larger than the standard's). The standard's BICshort before 0.53 s is thus not the
+// optimum of the problem it poses but its warm-started Ipopt's stopping point (tolerance 1e-4,
+// the previous window's forces and multipliers as the start), which catches up with the optimum
+// at 0.53 s. With OpenSim's Ipopt (FastSolver::OpenSimIpopt) from the same states, BICshort
+// stays below the optimum too and catches up at 0.51 s (the start it is warm started from is
+// its own run's, not the standard's); from 0.54 s on its BICshort is within 4e-4 of the
+// standard's at every window end (measured 3.4e-4 at 0.54 s, 1e-5 or less at 9 of the 11), as
+// are BRA's and TRIlong's (1e-8). BIClong ends every window 0.009 above the standard by either
+// solver, TRIlat and TRImed up to 0.005: the same in the model, not in the optimizer.
 TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "arm26_core_tests" / "cmc";
   const Table raw = read_sto((dir / "std_arm26_states.sto").string());
   Table standard;
   bool relabelled = false;
-  std::map<double, double> ours_bicshort, std_bicshort;  // at each window's end
-  double worst_other = 0;
-  std::string worst_other_at;
+  // activations at each window's end (rounded to 10 ms): cohort's and the standard's, per label
+  std::map<std::string, std::map<double, double>> ours, theirs;
   CmcOptions o;
   o.window_hooks.start = [&](double t, Eigen::VectorXd& y, const CmcResult& so_far) {
     if (!relabelled) {
@@ -134,67 +155,91 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
       const int c = standard.column(l);
       if (c < 0 || !l.ends_with("/activation")) continue;
       const double key = std::round(t_end * 100) / 100;
-      if (l == "/forceset/BICshort/activation") {
-        ours_bicshort[key] = y[i];
-        std_bicshort[key] = standard.data(r, c);
-      } else if (std::abs(y[i] - standard.data(r, c)) > worst_other) {
-        worst_other = std::abs(y[i] - standard.data(r, c));
-        worst_other_at = l + " at " + std::to_string(t_end);
-      }
+      ours[l][key] = y[i];
+      theirs[l][key] = standard.data(r, c);
     }
+  };
+  const std::string bicshort = "/forceset/BICshort/activation";
+  // the largest |cohort − standard| over the activations other than BICshort's (all of them if
+  // `with_bicshort`) at the window ends within [t0, t1]
+  auto worst = [&](double t0, double t1, bool with_bicshort, std::string& where) {
+    double w = 0;
+    for (const auto& [l, by_time] : ours)
+      for (const auto& [t, a] : by_time)
+        if (t >= t0 && t <= t1 && (with_bicshort || l != bicshort) && std::abs(a - theirs[l][t]) > w) {
+          w = std::abs(a - theirs[l][t]);
+          where = l + " at " + std::to_string(t);
+        }
+    return w;
   };
   RunToolOptions opt;
   opt.out_dir = test::temp_dir("cmc_arm26_windows").string();
   CmcRunSummary sum;
   run_cmc_tool(SetupFile((dir / "arm26_Setup_CMC.xml").string()), opt, &o, &sum);
   EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
-  ASSERT_TRUE(ours_bicshort.count(0.44) && ours_bicshort.count(0.53) && ours_bicshort.count(0.64));
-  for (const auto& [t, ours] : ours_bicshort) {
-    const double theirs = std_bicshort[t];
-    std::cout << "  " << t << " s: BICshort " << ours << " (standard " << theirs << ")\n";
-    if (t < 0.525) EXPECT_GT(ours - theirs, 0.01) << t;  // the optimum above the standard's stopping point
-    else EXPECT_NEAR(ours, theirs, 0.004) << t;
+  const std::map<double, double> optimum = ours[bicshort], standard_bicshort = theirs[bicshort];
+  ASSERT_TRUE(optimum.count(0.44) && optimum.count(0.53) && optimum.count(0.64));
+  for (const auto& [t, a] : optimum) {
+    std::cout << "  " << t << " s: BICshort " << a << " (standard " << standard_bicshort.at(t) << ")\n";
+    if (t < 0.525) {
+      EXPECT_GT(a - standard_bicshort.at(t), 0.01) << t;  // the optimum above the standard's stopping point
+    } else {
+      EXPECT_NEAR(a, standard_bicshort.at(t), 0.004) << t;
+    }
   }
-  EXPECT_GT(std_bicshort[0.53] - std_bicshort[0.52], 0.03);  // the standard's jump
-  std::cout << "  other activations: worst " << worst_other << " (" << worst_other_at << ")\n";
-  EXPECT_LT(worst_other, 0.012);
+  EXPECT_GT(standard_bicshort.at(0.53) - standard_bicshort.at(0.52), 0.03);  // the standard's jump
+  std::string where;
+  const double other = worst(0, 1, false, where);
+  std::cout << "  other activations: worst " << other << " (" << where << ")\n";
+  EXPECT_LT(other, 0.012);
 
-  // With OpenSim's own optimizer and settings (FastSolver::OpenSimIpopt: Ipopt, L-BFGS, tolerance
-  // 1e-4, warm started from the previous window's forces and multipliers) from the same states,
-  // BICshort decays before 0.52 s as the standard's does, and reaches the standard's 0.052 at
-  // 0.52 s (measured 0.0861 at 0.44 s down to 0.0536 at 0.52 s, each window lower than the last);
-  // this Ipopt (Debian's 3.11.9) does not make the catch-up at 0.53 s that OpenSim's does.
+  // OpenSim's own optimizer from the same states
   o.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
-  ours_bicshort.clear();
+  ours.clear();
   opt.out_dir = test::temp_dir("cmc_arm26_windows_ipopt").string();
   run_cmc_tool(SetupFile((dir / "arm26_Setup_CMC.xml").string()), opt, &o, &sum);
   EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
-  ASSERT_TRUE(ours_bicshort.count(0.44) && ours_bicshort.count(0.52));
-  double before = 1;
-  for (const auto& [t, ours] : ours_bicshort) {
-    if (t > 0.525) break;
-    std::cout << "  OpenSim's Ipopt, " << t << " s: BICshort " << ours << " (standard " << std_bicshort[t] << ")\n";
-    EXPECT_LT(ours, before) << t;
-    before = ours;
+  const std::map<double, double>& ipopt = ours[bicshort];
+  ASSERT_TRUE(ipopt.count(0.44) && ipopt.count(0.64));
+  bool caught_up = false;
+  for (const auto& [t, a] : ipopt) {
+    std::cout << "  OpenSim's Ipopt, " << t << " s: BICshort " << a << " (standard " << standard_bicshort.at(t)
+              << ", optimum " << optimum.at(t) << ")\n";
+    if (!caught_up && t < 0.525) caught_up = a > optimum.at(t) - 0.002;
+    if (!caught_up) {
+      EXPECT_LT(a, optimum.at(t) - 0.005) << t;  // the stopping point below the optimum
+    }
   }
-  EXPECT_NEAR(ours_bicshort[0.52], std_bicshort[0.52], 0.003);
+  EXPECT_TRUE(caught_up);  // before 0.53 s
+  double after = 0;
+  for (const auto& [t, a] : ipopt)
+    if (t > 0.535) after = std::max(after, std::abs(a - standard_bicshort.at(t)));
+  std::cout << "  OpenSim's Ipopt from 0.54 s: BICshort within " << after << "\n";
+  EXPECT_LT(after, 4e-4);
+  const double other_ipopt = worst(0, 1, false, where);
+  std::cout << "  OpenSim's Ipopt, other activations: worst " << other_ipopt << " (" << where << ")\n";
+  EXPECT_LT(other_ipopt, 0.013);  // measured 0.0118 (BIClong at 0.53 s, where it catches up later)
 }
 
+// testCMCEMGDrivenArm_Thelen, by both solvers of the fast target
 TEST(CmcReference, Arm26EmgDrivenWithinOpenSimTolerance) {
   REQUIRE_REFERENCE();
-  const CmcCase c = run_case("arm26_Setup_ComputedMuscleControl_EMG.xml", "cmc_arm26_emg");
-  EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
-  ASSERT_EQ(c.rms.size(), 16u);
-  // testCMCEMGDrivenArm_Thelen's tolerances (its rms_tols in 4.x state order: speeds 0.05,
-  // the activations of TRIlong 0.10, TRIlat/TRImed 0.25, BIClong/BICshort 0.50, all else 0.01)
-  const std::map<std::string, double> relaxed = {
-      {"r_shoulder_elev/speed", 0.05}, {"r_elbow_flex/speed", 0.05}, {"TRIlong/activation", 0.10},
-      {"TRIlat/activation", 0.25},     {"TRImed/activation", 0.25},   {"BIClong/activation", 0.50},
-      {"BICshort/activation", 0.50}};
-  for (const auto& r : c.rms) {
-    const LabelKey k = canonical_label(r.label);
-    const auto it = relaxed.find(k.name + "/" + k.quantity);
-    EXPECT_LT(r.rms, it == relaxed.end() ? 0.01 : it->second) << r.label;
+  for (const bool opensim_ipopt : {false, true}) {
+    SCOPED_TRACE(opensim_ipopt ? "OpenSim's Ipopt" : "exact optimum");
+    const CmcCase c = run_case("arm26_Setup_ComputedMuscleControl_EMG.xml", "cmc_arm26_emg", opensim_ipopt);
+    EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
+    ASSERT_EQ(c.rms.size(), 16u);
+    // its rms_tols in 4.x state order: speeds 0.05, the activations of TRIlong 0.10, TRIlat/TRImed
+    // 0.25, BIClong/BICshort 0.50, all else 0.01
+    const std::map<std::string, double> relaxed = {
+        {"r_shoulder_elev/speed", 0.05}, {"r_elbow_flex/speed", 0.05}, {"TRIlong/activation", 0.10},
+        {"TRIlat/activation", 0.25},     {"TRImed/activation", 0.25},   {"BIClong/activation", 0.50},
+        {"BICshort/activation", 0.50}};
+    for (const auto& r : c.rms) {
+      const LabelKey k = canonical_label(r.label);
+      const auto it = relaxed.find(k.name + "/" + k.quantity);
+      EXPECT_LT(r.rms, it == relaxed.end() ? 0.01 : it->second) << r.label;
+    }
   }
 }
 
@@ -363,30 +408,37 @@ std::vector<ColumnMax> compare_at_standard_times(const Table& result, const Tabl
   return out;
 }
 
+// testCMCGait10dof18musc: every state within 0.1 of the standard at its times, by both solvers
+// of the fast target (measured 0.062 by the exact optimum, 0.061 by OpenSim's Ipopt; OpenSim 4.6
+// here 0.022)
 TEST(CmcReference, Gait10dof18muscStatesWithinOpenSimTolerance) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "gait10dof18musc_core_tests" / "cmc";
-  RunToolOptions opt;
-  opt.out_dir = test::temp_dir("cmc_gait10dof18musc").string();
-  CmcRunSummary sum;
-  run_cmc_tool(SetupFile((dir / "gait10dof18musc_Setup_CMC.xml").string()), opt, nullptr, &sum);
-  EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
-  EXPECT_TRUE(sum.failures.empty()) << sum.failures.size() << " windows failed, the first at t = " << sum.failures[0].time
-                                    << ": " << sum.failures[0].reason;
-  const Table result = read_sto(sum.states_file);
-  const Table standard = read_sto((dir / "gait10dof18musc_std_walk_subject_states_unix.sto").string());
-  const std::vector<ColumnMax> cmp = compare_at_standard_times(result, standard);
-  // 10 coordinates and their speeds, 18 muscles × (activation, fiber length)
-  ASSERT_EQ(cmp.size(), 56u);
-  double worst = 0;
-  for (const auto& c : cmp) {
-    EXPECT_GT(c.n, 300) << c.label;
-    EXPECT_LE(c.max_abs, 0.1) << c.label;
-    worst = std::max(worst, c.max_abs);
-    std::cout << "  " << c.label << ": max |diff| " << c.max_abs << "\n";
+  for (const bool opensim_ipopt : {false, true}) {
+    SCOPED_TRACE(opensim_ipopt ? "OpenSim's Ipopt" : "exact optimum");
+    RunToolOptions opt;
+    opt.out_dir = test::temp_dir("cmc_gait10dof18musc").string();
+    opt.opensim_ipopt = opensim_ipopt;
+    CmcRunSummary sum;
+    run_cmc_tool(SetupFile((dir / "gait10dof18musc_Setup_CMC.xml").string()), opt, nullptr, &sum);
+    EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
+    EXPECT_TRUE(sum.failures.empty()) << sum.failures.size() << " windows failed, the first at t = "
+                                      << sum.failures[0].time << ": " << sum.failures[0].reason;
+    const Table result = read_sto(sum.states_file);
+    const Table standard = read_sto((dir / "gait10dof18musc_std_walk_subject_states_unix.sto").string());
+    const std::vector<ColumnMax> cmp = compare_at_standard_times(result, standard);
+    // 10 coordinates and their speeds, 18 muscles × (activation, fiber length)
+    ASSERT_EQ(cmp.size(), 56u);
+    double worst = 0;
+    for (const auto& c : cmp) {
+      EXPECT_GT(c.n, 300) << c.label;
+      EXPECT_LE(c.max_abs, 0.1) << c.label;
+      worst = std::max(worst, c.max_abs);
+      std::cout << "  " << c.label << ": max |diff| " << c.max_abs << "\n";
+    }
+    std::cout << "  worst " << worst << "; windows " << sum.windows << ", integrator steps " << sum.integrator_steps
+              << ", " << sum.solve_seconds << " s\n";
   }
-  std::cout << "  worst " << worst << "; windows " << sum.windows << ", integrator steps " << sum.integrator_steps
-            << ", " << sum.solve_seconds << " s\n";
 }
 
 // The tutorials against OpenSim 4.6's runs of them (../opensim46, README there): simulated
@@ -525,11 +577,18 @@ TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
 // window (half the root solver's tolerance, where both stop), 0.041 at worst (hamstrings_l at
 // 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber length 1.2e-4
 // (relative).
-TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
-  REQUIRE_REFERENCE();
+struct WalkWindows {
+  double median_control = 0, worst_control = 0, worst_q = 0, worst_u = 0, worst_a = 0, worst_l = 0;
+};
+
+WalkWindows walk_window_by_window(bool opensim_ipopt) {
+  WalkWindows w;
   const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
   const fs::path std46 = test::reference46_dir() / "gait10dof18musc_walk" / "cmc";
-  if (!fs::exists(std46 / "walk_subject_states.sto")) GTEST_SKIP() << "needs " << std46;
+  if (!fs::exists(std46 / "walk_subject_states.sto")) {
+    ADD_FAILURE() << "needs " << std46;
+    return w;
+  }
   const Table S = read_sto((std46 / "walk_subject_states.sto").string());
   const Table C = read_sto((std46 / "walk_subject_controls.sto").string());
   std::vector<double> control_gap;  // per window: the largest muscle control difference
@@ -581,6 +640,7 @@ TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   };
   RunToolOptions opt;
   opt.out_dir = test::temp_dir("cmc_gait10dof18musc_windows").string();
+  opt.opensim_ipopt = opensim_ipopt;
   opt.model = (dir / "subject01.osim").string();
   CmcRunSummary sum;
   run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, &o, &sum);
@@ -591,12 +651,44 @@ TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   std::cout << "  muscle controls from OpenSim's states: median window " << med << ", worst " << worst_control << " ("
             << worst_control_at << ")\n  window ends: q " << worst_q << " rad, u " << worst_u << " rad/s, activation "
             << worst_a << ", fiber length " << worst_l << " (relative)\n";
-  EXPECT_LT(med, 0.005);
-  EXPECT_LT(worst_control, 0.06);
-  EXPECT_LT(worst_q, 1e-4);
-  EXPECT_LT(worst_u, 0.01);
-  EXPECT_LT(worst_a, 2e-4);
-  EXPECT_LT(worst_l, 2e-4);
+  w.median_control = med;
+  w.worst_control = worst_control;
+  w.worst_q = worst_q;
+  w.worst_u = worst_u;
+  w.worst_a = worst_a;
+  w.worst_l = worst_l;
+  return w;
+}
+
+TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
+  REQUIRE_REFERENCE();
+  const WalkWindows w = walk_window_by_window(false);
+  EXPECT_LT(w.median_control, 0.005);
+  EXPECT_LT(w.worst_control, 0.06);
+  EXPECT_LT(w.worst_q, 1e-4);
+  EXPECT_LT(w.worst_u, 0.01);
+  EXPECT_LT(w.worst_a, 2e-4);
+  EXPECT_LT(w.worst_l, 2e-4);
+}
+
+// The same with OpenSim's own optimizer (FastSolver::OpenSimIpopt), warm started from cohort's
+// last window: the controls from OpenSim's states come within 0.0006 to 0.0011 of OpenSim's in
+// the median window (0.002 by the exact optimum), 0.031 to 0.041 at worst (the figures move
+// from run to run in one process: Ipopt's linear algebra, ATLAS's BLAS here, rounds by where
+// its arrays lie in memory). The window ends, integrated with OpenSim's controls, are within
+// 0.0087 rad/s (ankle_angle_l at 0.92 s; 0.003 elsewhere): each window starts from the same
+// state with the same controls as the exact optimum's run, but the integrator's history (the
+// step it starts with, the damped fiber velocity's Newton start) differs from the first window
+// on, the initial-state windows having run on each solver's own controls.
+TEST(CmcReference, Gait10dof18muscWalkWindowByWindowWithOpenSimIpopt) {
+  REQUIRE_REFERENCE();
+  const WalkWindows w = walk_window_by_window(true);
+  EXPECT_LT(w.median_control, 0.0015);
+  EXPECT_LT(w.worst_control, 0.06);
+  EXPECT_LT(w.worst_q, 1e-4);
+  EXPECT_LT(w.worst_u, 0.012);
+  EXPECT_LT(w.worst_a, 2e-4);
+  EXPECT_LT(w.worst_l, 2e-4);
 }
 
 // gait2354_walk (Thelen muscles, ControlSet constraints, 23 tasks, 77 actuators):

@@ -134,7 +134,7 @@ TEST(StaticOptimizationReference, Arm26Thelen) {
   }
 }
 
-// `cohort run-tool --opensim-ipopt` (RunToolOptions::so_opensim_ipopt) solves as OpenSim does:
+// `cohort run-tool --opensim-ipopt` (RunToolOptions::opensim_ipopt) solves as OpenSim does:
 // its files are those of SoSolve::OpenSimIpopt, and without the flag those of the central path
 TEST(StaticOptimizationReference, RunToolFlagChoosesOpenSimsIpopt) {
   REQUIRE_REFERENCE();
@@ -144,7 +144,7 @@ TEST(StaticOptimizationReference, RunToolFlagChoosesOpenSimsIpopt) {
   auto by_run_tool = [&](bool flag, const std::string& sub) {
     RunToolOptions o;
     o.out_dir = (tmp / sub).string();
-    o.so_opensim_ipopt = flag;
+    o.opensim_ipopt = flag;
     const RunToolReport rep = run_tool(setup, o);
     EXPECT_EQ(rep.outputs.size(), 2u);
     return read_sto(rep.outputs.at(0));
