@@ -2,7 +2,9 @@
 // arm26 (Thelen), gait10dof18musc core (Millard, elastic tendons; 0.3 s of motion), the
 // gait2354 walk tutorial (Thelen, 0.4 s) and the gait10dof18musc walk tutorial (Millard, 1.3 s)
 // — the solve inside the tool and the whole process `cohort run-tool` (reading the model, the
-// kinematics, filtering, CMC, writing the five files). The gait2354 walk is staged in a
+// kinematics, filtering, CMC, writing the five files), by the default fast target (each window's
+// exact optimum) and with `--opensim-ipopt` (OpenSim's Ipopt and settings, warm started window
+// to window; at most 3 repeats). The gait2354 walk is staged in a
 // temporary folder as ../shared/reference/opensim46/README.md says. Prints a Markdown section
 // for BENCHMARKS.md.
 //   cmc_bench COHORT_BINARY [REPEATS]
@@ -78,30 +80,42 @@ int main(int argc, char** argv) {
       {"CMC gait10dof18musc_walk (0.6–1.9 s, 18 Millard muscles, 10 reserves)", (W / "walk_Setup_CMC.xml").string(), 38.0,
        (W / "subject01.osim").string()},
   };
-  std::printf("| case | CMC inside the tool | whole process `cohort run-tool` (wall; CPU) | OpenSim 4.6 here | speed-up (process wall) |\n");
-  std::printf("|---|---|---|---|---|\n");
+  std::printf("| case | CMC inside the tool | whole process `cohort run-tool` (wall; CPU) | OpenSim 4.6 here | speed-up (process wall) "
+              "| `--opensim-ipopt` (process wall) | its speed-up |\n");
+  std::printf("|---|---|---|---|---|---|---|\n");
   for (const auto& c : cases) {
-    std::vector<double> inside, process, cpu;
+    std::vector<double> inside, process, cpu, ipopt;
+    auto cmd_for = [&](const char* flag) {
+      return bin + " run-tool " + c.setup + (c.model.empty() ? "" : " --model " + c.model) + " --out " + out.string() +
+             flag + " > /dev/null 2>&1";
+    };
     for (int r = 0; r < repeats; ++r) {
       RunToolOptions o;
       o.out_dir = out.string();
       o.model = c.model;
       inside.push_back(run_tool(c.setup, o).seconds);
-      const std::string cmd = bin + " run-tool " + c.setup + (c.model.empty() ? "" : " --model " + c.model) +
-                              " --out " + out.string() + " > /dev/null 2>&1";
+      const std::string cmd = cmd_for("");
       const double c0 = children_cpu_s();
       const auto t0 = std::chrono::steady_clock::now();
       if (std::system(cmd.c_str()) != 0) std::fprintf(stderr, "failed: %s\n", cmd.c_str());
       process.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       cpu.push_back(children_cpu_s() - c0);
+      if (r < 3) {
+        const std::string cmd_ipopt = cmd_for(" --opensim-ipopt");
+        const auto t1 = std::chrono::steady_clock::now();
+        if (std::system(cmd_ipopt.c_str()) != 0) std::fprintf(stderr, "failed: %s\n", cmd_ipopt.c_str());
+        ipopt.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());
+      }
     }
-    const double in_s = median(inside), proc_s = median(process);
-    char os[64] = "–", sp[64] = "–";
+    const double in_s = median(inside), proc_s = median(process), ipopt_s = median(ipopt);
+    char os[64] = "–", sp[64] = "–", spi[64] = "–";
     if (c.opensim_process_s > 0) {
       std::snprintf(os, sizeof os, "%.1f s", c.opensim_process_s);
       std::snprintf(sp, sizeof sp, "%.1f×", c.opensim_process_s / proc_s);
+      std::snprintf(spi, sizeof spi, "%.1f×", c.opensim_process_s / ipopt_s);
     }
-    std::printf("| %s | %.3f s | %.3f s; %.3f s | %s | %s |\n", c.label, in_s, proc_s, median(cpu), os, sp);
+    std::printf("| %s | %.3f s | %.3f s; %.3f s | %s | %s | %.2f s | %s |\n", c.label, in_s, proc_s, median(cpu), os, sp,
+                ipopt_s, spi);
   }
   return 0;
 }

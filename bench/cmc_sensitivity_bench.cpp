@@ -63,6 +63,7 @@ Worst worst_column(const Table& a, const Table& b, const std::string& suffix, do
 struct Variant {
   const char* label;
   double root_tolerance, predictor_accuracy;
+  CmcOptions::FastSolver solver = CmcOptions::FastSolver::ExactQP;
 };
 
 }  // namespace
@@ -78,12 +79,15 @@ int main() {
   const std::vector<Variant> variants = {{"as set up (root tolerance 4e-3, predictor accuracy 5e-6)", 4e-3, 5e-6},
                                          {"root tolerance 3.9e-3", 3.9e-3, 5e-6},
                                          {"root tolerance 1e-4", 1e-4, 5e-6},
-                                         {"predictor accuracy 1e-7", 4e-3, 1e-7}};
+                                         {"predictor accuracy 1e-7", 4e-3, 1e-7},
+                                         {"OpenSim's Ipopt (FastSolver::OpenSimIpopt)", 4e-3, 5e-6,
+                                          CmcOptions::FastSolver::OpenSimIpopt}};
   std::vector<Table> runs;
   for (std::size_t i = 0; i < variants.size(); ++i) {
     CmcOptions o;
     o.root_tolerance = variants[i].root_tolerance;
     o.predictor_accuracy = variants[i].predictor_accuracy;
+    o.fast_solver = variants[i].solver;
     RunToolOptions opt;
     opt.out_dir = (fs::temp_directory_path() / ("cohort-cmc-sensitivity-" + std::to_string(i))).string();
     opt.model = (W / "subject01.osim").string();
