@@ -449,7 +449,8 @@ struct Runner {
     simtk.max_iterations = O.optimizer_max_iterations;
     simtk.max_gradient = 100;
     for (Index j = 0; j < n; ++j)
-      if (xl[j] < xu[j]) simtk.start_gradient = std::max(simtk.start_gradient, std::abs(2 * x[j] * T.recip_F2[j] + T.linear[j]));
+      if (xl[j] < xu[j])
+        simtk.start_gradient = std::max(simtk.start_gradient, std::abs(2 * x[j] * T.recip_F2[j] + T.linear[j]));
     simtk.warm_start = warm;
     add_simtk_ipopt_options(*ip, prob, simtk);
     double obj = 0;

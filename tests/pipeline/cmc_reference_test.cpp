@@ -577,22 +577,27 @@ TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
 // window (half the root solver's tolerance, where both stop), 0.041 at worst (hamstrings_l at
 // 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber length 1.2e-4
 // (relative).
+// the figures of a window-by-window replay (or their limits)
 struct WalkWindows {
   double median_control = 0, worst_control = 0, worst_q = 0, worst_u = 0, worst_a = 0, worst_l = 0;
 };
+
+void expect_below(const WalkWindows& got, const WalkWindows& limit) {
+  EXPECT_LT(got.median_control, limit.median_control);
+  EXPECT_LT(got.worst_control, limit.worst_control);
+  EXPECT_LT(got.worst_q, limit.worst_q);
+  EXPECT_LT(got.worst_u, limit.worst_u);
+  EXPECT_LT(got.worst_a, limit.worst_a);
+  EXPECT_LT(got.worst_l, limit.worst_l);
+}
 
 WalkWindows walk_window_by_window(bool opensim_ipopt) {
   WalkWindows w;
   const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
   const fs::path std46 = test::reference46_dir() / "gait10dof18musc_walk" / "cmc";
-  if (!fs::exists(std46 / "walk_subject_states.sto")) {
-    ADD_FAILURE() << "needs " << std46;
-    return w;
-  }
   const Table S = read_sto((std46 / "walk_subject_states.sto").string());
   const Table C = read_sto((std46 / "walk_subject_controls.sto").string());
   std::vector<double> control_gap;  // per window: the largest muscle control difference
-  double worst_control = 0, worst_q = 0, worst_u = 0, worst_a = 0, worst_l = 0;
   std::string worst_control_at;
   int started = 0, ended = 0;
   CmcOptions o;
@@ -615,7 +620,10 @@ WalkWindows walk_window_by_window(bool opensim_ipopt) {
       ASSERT_GE(c, 0) << so_far.actuator_names[j];
       if (so_far.is_muscle[j] && std::abs(x[j] - C.data(r, c)) > gap) {
         gap = std::abs(x[j] - C.data(r, c));
-        if (gap > worst_control) worst_control = gap, worst_control_at = so_far.actuator_names[j] + " at " + std::to_string(t);
+        if (gap > w.worst_control) {
+          w.worst_control = gap;
+          worst_control_at = so_far.actuator_names[j] + " at " + std::to_string(t);
+        }
       }
       x[j] = C.data(r, c);
     }
@@ -631,10 +639,10 @@ WalkWindows walk_window_by_window(bool opensim_ipopt) {
       const double v = theirs[i];
       if (std::isnan(v)) continue;
       const double d = std::abs(y[i] - v);
-      if (l.ends_with("/value")) worst_q = std::max(worst_q, d);
-      else if (l.ends_with("/speed")) worst_u = std::max(worst_u, d);
-      else if (l.ends_with("/activation")) worst_a = std::max(worst_a, d);
-      else if (l.ends_with("/fiber_length")) worst_l = std::max(worst_l, d / v);
+      if (l.ends_with("/value")) w.worst_q = std::max(w.worst_q, d);
+      else if (l.ends_with("/speed")) w.worst_u = std::max(w.worst_u, d);
+      else if (l.ends_with("/activation")) w.worst_a = std::max(w.worst_a, d);
+      else if (l.ends_with("/fiber_length")) w.worst_l = std::max(w.worst_l, d / v);
     }
     ++ended;
   };
@@ -647,28 +655,17 @@ WalkWindows walk_window_by_window(bool opensim_ipopt) {
   EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
   EXPECT_EQ(started, 126);
   EXPECT_EQ(ended, 126);
-  const double med = median(control_gap);
-  std::cout << "  muscle controls from OpenSim's states: median window " << med << ", worst " << worst_control << " ("
-            << worst_control_at << ")\n  window ends: q " << worst_q << " rad, u " << worst_u << " rad/s, activation "
-            << worst_a << ", fiber length " << worst_l << " (relative)\n";
-  w.median_control = med;
-  w.worst_control = worst_control;
-  w.worst_q = worst_q;
-  w.worst_u = worst_u;
-  w.worst_a = worst_a;
-  w.worst_l = worst_l;
+  w.median_control = median(control_gap);
+  std::cout << "  muscle controls from OpenSim's states: median window " << w.median_control << ", worst "
+            << w.worst_control << " (" << worst_control_at << ")\n  window ends: q " << w.worst_q << " rad, u "
+            << w.worst_u << " rad/s, activation " << w.worst_a << ", fiber length " << w.worst_l << " (relative)\n";
   return w;
 }
 
 TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   REQUIRE_REFERENCE();
-  const WalkWindows w = walk_window_by_window(false);
-  EXPECT_LT(w.median_control, 0.005);
-  EXPECT_LT(w.worst_control, 0.06);
-  EXPECT_LT(w.worst_q, 1e-4);
-  EXPECT_LT(w.worst_u, 0.01);
-  EXPECT_LT(w.worst_a, 2e-4);
-  EXPECT_LT(w.worst_l, 2e-4);
+  if (!fs::exists(test::reference46_dir() / "gait10dof18musc_walk" / "cmc")) GTEST_SKIP() << "needs ../opensim46";
+  expect_below(walk_window_by_window(false), {0.005, 0.06, 1e-4, 0.01, 2e-4, 2e-4});
 }
 
 // The same with OpenSim's own optimizer (FastSolver::OpenSimIpopt), warm started from cohort's
@@ -682,13 +679,8 @@ TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
 // on, the initial-state windows having run on each solver's own controls.
 TEST(CmcReference, Gait10dof18muscWalkWindowByWindowWithOpenSimIpopt) {
   REQUIRE_REFERENCE();
-  const WalkWindows w = walk_window_by_window(true);
-  EXPECT_LT(w.median_control, 0.0015);
-  EXPECT_LT(w.worst_control, 0.06);
-  EXPECT_LT(w.worst_q, 1e-4);
-  EXPECT_LT(w.worst_u, 0.012);
-  EXPECT_LT(w.worst_a, 2e-4);
-  EXPECT_LT(w.worst_l, 2e-4);
+  if (!fs::exists(test::reference46_dir() / "gait10dof18musc_walk" / "cmc")) GTEST_SKIP() << "needs ../opensim46";
+  expect_below(walk_window_by_window(true), {0.0015, 0.06, 1e-4, 0.012, 2e-4, 2e-4});
 }
 
 // gait2354_walk (Thelen muscles, ControlSet constraints, 23 tasks, 77 actuators):
