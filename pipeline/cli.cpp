@@ -151,7 +151,7 @@ int run_cli(int argc, char** argv) {
                          "solve as OpenSim does, with its own Ipopt problem and settings (its results to its regression "
                          "tolerances): static optimization each frame (about 10 ms per frame) instead of the central path at "
                          "the setup's optimizer_convergence_criterion (tens of microseconds); CMC's fast target each window, "
-                         "warm started from the last (about 4 times slower), instead of its exact optimum");
+                         "warm started from the last (5 to 15 times slower), instead of its exact optimum");
 
   // the batch service (DESIGN.md §4)
   std::string manifest_path, db_arg, shard_arg;
