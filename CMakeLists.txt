@@ -24,6 +24,11 @@ endmacro()
 set(COHORT_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH "folder holding reference/opensim")
 
 add_compile_options(-Wall -Wextra)
+# GCC 12 warns -Wrestrict on `"literal" + std::string` after inlining (GCC PR 105651, fixed in 13):
+# a false positive that would otherwise be the build's only warnings
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  add_compile_options(-Wno-restrict)
+endif()
 # only the shared libraries a binary really uses: faster process start-up (run-tool is often
 # called once per trial by scripts)
 add_link_options(LINKER:--as-needed)

@@ -196,7 +196,9 @@ std::vector<std::string> svgs(const std::string& html) {
 void expect_plots_have_data(const std::string& html, const std::string& page) {
   const auto all = svgs(html);
   // a failed trial's page has its reason and no plot; every other page has plots
-  if (html.find("class=\"failure\"") == std::string::npos) EXPECT_FALSE(all.empty()) << page << " has no plot";
+  if (html.find("class=\"failure\"") == std::string::npos) {
+    EXPECT_FALSE(all.empty()) << page << " has no plot";
+  }
   const std::regex poly("<polyline class=\"data\"[^>]*points=\"([^\"]*)\"");
   for (const auto& s : all) {
     bool data = s.find("<rect class=\"data\"") != std::string::npos;

@@ -248,9 +248,7 @@ fs::path merged(const fs::path& manifest, const fs::path& log) {
   for (int i = 0; i < 3; ++i) {
     const int rc = sh(std::string(COHORT_BINARY) + " run " + manifest.string() + " --shard " + std::to_string(i) + "/3 > " + log.string() + " 2>&1");
     if (rc != 0 && rc != 1) return {};
-    // appended piece by piece: `" " + std::string` trips GCC 12's -Wrestrict false positive
-    // (GCC PR 105651)
-    shards.append(" ").append(db.string()).append(".shard-").append(std::to_string(i)).append("-of-3");
+    shards += " " + db.string() + ".shard-" + std::to_string(i) + "-of-3";
   }
   if (sh(std::string(COHORT_BINARY) + " merge " + db.string() + shards + " > " + log.string() + " 2>&1") != 0) return {};
   return db;
