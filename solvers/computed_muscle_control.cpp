@@ -277,8 +277,8 @@ bool dual_newton_qp(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Ei
 // (CMCTool's settings of SimTK::Optimizer's InteriorPoint), μ's floor and the warm start's push
 // as in the Ipopt Simbody bundles (add_simtk_ipopt_options). Its loose optimum, not the exact
 // one, is what OpenSim's results carry: on arm26 its BICshort stays below the optimum until
-// 0.53 s, then catches up within a window, as the standard's does. Ipopt is opened with dlopen, as static optimization
-// opens it (solvers/ipopt_library.hpp).
+// 0.53 s, then catches up within a window, as the standard's does. Ipopt is opened with
+// dlopen, as static optimization opens it (solvers/ipopt_library.hpp).
 
 // Ipopt when it can be opened, else nullptr (the exact QP is used then); the caller holds
 // ipopt_mutex(). A failure to open it is not retried in every window.
@@ -448,9 +448,10 @@ struct Runner {
     simtk.tolerance = O.optimizer_tolerance;
     simtk.max_iterations = O.optimizer_max_iterations;
     simtk.max_gradient = 100;
+    Eigen::VectorXd grad(n);
+    ft_grad(n, x.data(), TRUE, grad.data(), &T);
     for (Index j = 0; j < n; ++j)
-      if (xl[j] < xu[j])
-        simtk.start_gradient = std::max(simtk.start_gradient, std::abs(2 * x[j] * T.recip_F2[j] + T.linear[j]));
+      if (xl[j] < xu[j]) simtk.start_gradient = std::max(simtk.start_gradient, std::abs(grad[j]));
     simtk.warm_start = warm;
     add_simtk_ipopt_options(*ip, prob, simtk);
     double obj = 0;

@@ -5,7 +5,6 @@
 #include <IpStdCInterface.h>
 
 #include <mutex>
-#include <string>
 
 namespace cohort {
 
@@ -28,6 +27,10 @@ const IpoptLibrary& ipopt_library();
 /// Debian's Ipopt uses sequential MUMPS, which is not thread-safe: every Ipopt call of the
 /// process holds this lock.
 std::mutex& ipopt_mutex();
+
+/// SimTK::Optimizer's default constraintTolerance (Ipopt's constr_viol_tol and
+/// acceptable_constr_viol_tol), which neither StaticOptimization nor CMCTool changes.
+inline constexpr double kSimTKConstraintTolerance = 1e-4;
 
 /// What SimTK::InteriorPointOptimizer::optimize hands its Ipopt (OpenSim's optimizer for static
 /// optimization and CMC's fast target), and what that Ipopt does by default where Debian's does

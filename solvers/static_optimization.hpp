@@ -69,10 +69,6 @@ struct StaticOptimizationProblem {
   Eigen::MatrixXd mass;
 };
 
-/// SimTK::Optimizer's default constraintTolerance (Ipopt's constr_viol_tol and
-/// acceptable_constr_viol_tol), which neither StaticOptimization nor CMCTool changes.
-inline constexpr double kSimTKConstraintTolerance = 1e-4;
-
 struct StaticOptimizationOptions {
   /// p, the exponent of the activations and controls in the objective (OpenSim's
   /// activation_exponent). > 1. Default 2.

@@ -566,17 +566,6 @@ TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
   EXPECT_LE(w.worst_coordinate, 0.3);
 }
 
-// The whole gait10dof18musc walk window by window against OpenSim 4.6's run of it: every window
-// starts from OpenSim's state at its start; the controls cohort computes from that state are
-// compared with OpenSim's for the window and then replaced by them, and the state cohort
-// integrates to the window's end is compared with OpenSim's there. Each window's controller
-// and simulation are so checked on their own, free of the closed loop, which amplifies
-// differences far below these (see the whole-walk test above: the same run with a root
-// tolerance of 3.9e-3 instead of 4e-3 differs from itself by activation RMS 0.22).
-// Measured: muscle controls from OpenSim's states within 0.002 of OpenSim's in the median
-// window (half the root solver's tolerance, where both stop), 0.041 at worst (hamstrings_l at
-// 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber length 1.2e-4
-// (relative).
 // the figures of a window-by-window replay (or their limits)
 struct WalkWindows {
   double median_control = 0, worst_control = 0, worst_q = 0, worst_u = 0, worst_a = 0, worst_l = 0;
@@ -662,6 +651,17 @@ WalkWindows walk_window_by_window(bool opensim_ipopt) {
   return w;
 }
 
+// The whole gait10dof18musc walk window by window against OpenSim 4.6's run of it: every window
+// starts from OpenSim's state at its start; the controls cohort computes from that state are
+// compared with OpenSim's for the window and then replaced by them, and the state cohort
+// integrates to the window's end is compared with OpenSim's there. Each window's controller
+// and simulation are so checked on their own, free of the closed loop, which amplifies
+// differences far below these (see the whole-walk test above: the same run with a root
+// tolerance of 3.9e-3 instead of 4e-3 differs from itself by activation RMS 0.22).
+// Measured: muscle controls from OpenSim's states within 0.002 of OpenSim's in the median
+// window (half the root solver's tolerance, where both stop), 0.041 at worst (hamstrings_l at
+// 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber length 1.2e-4
+// (relative).
 TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   REQUIRE_REFERENCE();
   if (!fs::exists(test::reference46_dir() / "gait10dof18musc_walk" / "cmc")) GTEST_SKIP() << "needs ../opensim46";
