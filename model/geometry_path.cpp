@@ -1419,14 +1419,20 @@ void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::
     // a derivative that does not exist where the algorithm divides by a vanishing quantity
     // (acos at 1: tangent points that meet): tension along the path, tangent points fixed in
     // their wrap bodies, as OpenSim's MomentArmSolver applies it
-    dL_dq.setZero();
   }
-  // straight segments between points of the path: dL/dq = sum e_i . (J(p_{i+1}) - J(p_i))
+  path_tension_jacobian(model, ws, q, path, state, dL_dq);
+}
+
+void path_tension_jacobian(const Model& model, const Workspace& ws, const Eigen::VectorXd& q, const GeometryPath& path,
+                           const PathState& state, Eigen::Ref<Eigen::VectorXd> J) {
+  J.setZero();
+  // straight segments between points of the path: J = sum e_i . (J(p_{i+1}) - J(p_i)), a
+  // tangent point moving with its wrap body (a surface segment's ends both do: no term)
   auto add_point = [&](const PathPointAtState& p, const Vec3& e) {
     for (int body = p.body; body > 0; body = model.bodies[body].parent) {
       const Joint& j = model.joints[body];
       for (int k = j.q_start; k < j.q_start + j.nq; ++k)
-        dL_dq[k] += e.dot(ws.S_G.col(k).tail<3>() + ws.S_G.col(k).head<3>().cross(p.p_G));
+        J[k] += e.dot(ws.S_G.col(k).tail<3>() + ws.S_G.col(k).head<3>().cross(p.p_G));
     }
     if (p.path_point >= 0) {
       const PathPoint& pp = path.points[p.path_point];
@@ -1435,7 +1441,7 @@ void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::
         for (int k = 0; k < 3; ++k) {
           const int c = pp.moving_coordinate[k];
           if (!pp.moving[k] || c < 0) continue;
-          dL_dq[c] += e.dot(R.col(k)) * pp.moving[k]->eval(q[c]).df;
+          J[c] += e.dot(R.col(k)) * pp.moving[k]->eval(q[c]).df;
         }
       }
     }

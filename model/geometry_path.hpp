@@ -30,9 +30,17 @@
 // -dL/dq there: on arm26 they differ by up to 0.6 mm. cohort differentiates the wrap algorithms
 // themselves, in forward-mode dual numbers (ceres::Jet) seeded with the bodies' motion per
 // coordinate. Branches compare values only, and the Newton roots of the closest-point problems
-// get their implicit derivative. The moment arms are then -dL/dq to round-off, and a path's
-// generalized forces -T dL/dq do no work beyond T dL/dt, the power the muscle sees through its
-// lengthening speed. The coupled-coordinate variant adds, for an independent coordinate of a
+// get their implicit derivative. The moment arms are then -dL/dq to round-off.
+//
+// OpenSim's dynamics do not use -dL/dq over a wrap: the lengthening speed a muscle sees and the
+// forces its tension applies both come from the segments' directions with the tangent points
+// moving with the wrap body (path_tension_jacobian), the force system of a cable lying along the
+// computed path. Static optimization, CMC and forward simulation use that Jacobian J, as OpenSim
+// does (speed J q̇, forces -T J^T: the tension's power is what the muscle sees through that
+// speed). With -dL/dq instead, the arm26 standards of static optimization were 3 times further
+// off (worst activation RMS 0.0020 against 0.00056), and CMC's too.
+//
+// The coupled-coordinate variant adds, for an independent coordinate of a
 // CoordinateCouplerConstraint, the dependent coordinate's partial times the coupling derivative
 // (OpenSim's MomentArmSolver projects the unit speed onto the constraints).
 #include <Eigen/Core>
@@ -76,6 +84,16 @@ double geometry_path_length(const Model& model, const Workspace& ws, const Eigen
 void path_length_gradient(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
                           const GeometryPath& path, const PathState& state,
                           Eigen::Ref<Eigen::VectorXd> dL_dq);
+
+/// The path's tension Jacobian J (1 x nq) as OpenSim's dynamics use it: its lengthening speed
+/// J . q̇ (GeometryPath::calcLengthTimeDerivative) and the generalized forces -T J^T of a tension
+/// T (GeometryPath::addInEquivalentForces), from the straight segments' directions, a wrap's
+/// tangent points moving with the wrap body. J = dL/dq on a path without wraps; over a wrap it
+/// is not (see the top of this file), and this is the one that reproduces OpenSim's static
+/// optimization and CMC. Muscle dynamics (static optimization, CMC, forward simulation) use it;
+/// moment arms are -dL/dq. ws needs the poses and ws.S_G.
+void path_tension_jacobian(const Model& model, const Workspace& ws, const Eigen::VectorXd& q,
+                           const GeometryPath& path, const PathState& state, Eigen::Ref<Eigen::VectorXd> J);
 
 /// OpenSim's moment arms r = -dL/dq about every coordinate (partials), for the path at q.
 /// ws needs the poses and ws.S_G.

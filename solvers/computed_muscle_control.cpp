@@ -488,7 +488,7 @@ struct Runner {
     for (int k = 0; k < nm; ++k) {
       const Force& f = model.forces[so.actuators[actuator_of_muscle[k]]];
       compute_path(model, ws, q, f.path, path);
-      path_length_gradient(model, ws, q, f.path, path, col);
+      path_tension_jacobian(model, ws, q, f.path, path, col);
       L[k] = path.length;
       V[k] = col.dot(u);
       if (u2 && V2) (*V2)[k] = col.dot(*u2);
@@ -612,7 +612,7 @@ struct Runner {
       const int k = muscle_of_actuator[j];
       if (k >= 0) {
         compute_path(model, ws, W.q1, f.path, path);
-        path_length_gradient(model, ws, W.q1, f.path, path, col);
+        path_tension_jacobian(model, ws, W.q1, f.path, path, col);
         double Fj = rigid_tendon_fiber(mm[k], path.length, col.dot(W.u1), 1.0).active_force;
         if (std::abs(Fj) < 1e-12) Fj = 1e-12;
         F[j] = Fj;
@@ -773,7 +773,7 @@ struct Runner {
   struct QCache {
     Eigen::VectorXd q;
     Eigen::VectorXd L;      // per muscle: musculotendon length
-    Eigen::MatrixXd dL;     // nq x muscles: dL/dq
+    Eigen::MatrixXd J;      // nq x muscles: the path's tension Jacobian (path_tension_jacobian)
     Eigen::MatrixXd unit;   // nq x actuators: generalized force per unit control (non-muscles)
     Eigen::MatrixXd Mff;    // free-coordinate mass matrix
     Eigen::LDLT<Eigen::MatrixXd> Mldlt;
@@ -785,16 +785,16 @@ struct Runner {
     forward_kinematics(model, ws, q);
     compute_ground_subspaces(model, ws, q);
     qc.L.resize(nm);
-    qc.dL.resize(nq, nm);
+    qc.J.resize(nq, nm);
     qc.unit = Eigen::MatrixXd::Zero(nq, na);
     for (int j = 0; j < na; ++j) {
       const Force& f = model.forces[so.actuators[j]];
       const int k = muscle_of_actuator[j];
       if (k >= 0) {
         compute_path(model, ws, q, f.path, path);
-        path_length_gradient(model, ws, q, f.path, path, col);
+        path_tension_jacobian(model, ws, q, f.path, path, col);
         qc.L[k] = path.length;
-        qc.dL.col(k) = col;
+        qc.J.col(k) = col;
       } else {
         actuator_generalized_force(model, ws, f, col);
         qc.unit.col(j) = col;
@@ -821,10 +821,10 @@ struct Runner {
       const double xj = control_at(j, t);
       if (k >= 0) {
         const double a = y[2 * nq + 2 * k], l = y[2 * nq + 2 * k + 1];
-        const double v = mm[k].ignore_tendon_compliance ? qc.dL.col(k).dot(u) : 0.0;
+        const double v = mm[k].ignore_tendon_compliance ? qc.J.col(k).dot(u) : 0.0;
         if (static_cast<int>(v_guess_sim.size()) != nm) v_guess_sim.assign(nm, std::numeric_limits<double>::quiet_NaN());
         const ElasticTendonFiber fib = elastic_tendon_fiber(mm[k], qc.L[k], v, a, l, &v_guess_sim[k]);
-        tau_ -= fib.tendon_force * qc.dL.col(k);
+        tau_ -= fib.tendon_force * qc.J.col(k);
         ydot[2 * nq + 2 * k] = activation_rate(mm[k], xj, a);
         ydot[2 * nq + 2 * k + 1] = rigid_tendon(k) ? 0.0 : fib.fiber_velocity;
         if (actuation) (*actuation)[j] = fib.tendon_force;

@@ -74,7 +74,7 @@ void forward_dynamics_derivative(const ForwardDynamicsModel& fd, Workspace& ws, 
     const MuscleModel& mm = fd.muscle_models[m];
     const double a = y[2 * nq + m];
     compute_path(model, ws, q, f.path, path);
-    path_length_gradient(model, ws, q, f.path, path, col);
+    path_tension_jacobian(model, ws, q, f.path, path, col);
     const RigidTendonFiber fiber = rigid_tendon_fiber(mm, path.length, col.dot(qd), a);
     const double passive = mm.max_isometric_force *
                            passive_force_multiplier(mm, fiber.fiber_length / mm.optimal_fiber_length) *

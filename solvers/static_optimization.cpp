@@ -748,12 +748,12 @@ void build_static_optimization_frame(const StaticOptimizationModel& so, Workspac
     frame.problem.upper[j] = so.upper[j];
     if (so.is_muscle[j]) {
       compute_path(model, ws, q, f.path, path);
-      path_length_gradient(model, ws, q, f.path, path, col);
+      path_tension_jacobian(model, ws, q, f.path, path, col);
       const double speed = col.dot(qd);
       const double F = so.use_muscle_physiology ? rigid_tendon_fiber(so.muscles[j], path.length, speed, 1.0).active_force
                                                 : f.max_isometric_force;
       frame.optimal_force[j] = F;
-      col *= -F;  // a tension T gives the generalized forces -T dL/dq
+      col *= -F;  // a tension T gives the generalized forces -T J (path_tension_jacobian)
     } else {
       actuator_generalized_force(model, ws, f, col);
       frame.optimal_force[j] = f.optimal_force;

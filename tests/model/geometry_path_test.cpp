@@ -106,6 +106,66 @@ TEST(GeometryPath, MomentArmsMatchFiniteDifferencesArm26) {
   EXPECT_EQ(unsupported, 0);
 }
 
+// The tension Jacobian (path_tension_jacobian, what OpenSim's dynamics use: the speed a muscle
+// sees and the forces its tension applies) is the derivative of the path with its wrap tangent
+// points frozen in their wrap bodies: central differences of the straight segments' lengths,
+// every point carried by its body from the state's path. On a path that touches no wrap it is
+// dL/dq; over a wrap it is not, by up to 6e-4 m on arm26 (the moment arm test above).
+TEST(GeometryPath, TensionJacobianFreezesTheTangentPointsArm26) {
+  REQUIRE_REFERENCE();
+  const Model model = read_osim((test::reference_dir() / "arm26_core_tests/so/arm26.osim").string());
+  Workspace ws(model);
+  const double h = 1e-7;
+  Eigen::VectorXd J(model.nq()), dL(model.nq());
+  double worst_frozen = 0, worst_straight = 0, largest_wrap_gap = 0;
+  int wrapped_states = 0;
+  for (int k = 0; k < 40; ++k) {
+    const Eigen::VectorXd q = state_at(model, (k + 0.5) / 40, k);
+    forward_kinematics(model, ws, q);
+    compute_ground_subspaces(model, ws, q);
+    for (const Force& f : model.forces) {
+      if (f.category != Force::Category::Muscle) continue;
+      PathState st;
+      compute_path(model, ws, q, f.path, st);
+      path_tension_jacobian(model, ws, q, f.path, st, J);
+      path_length_gradient(model, ws, q, f.path, st, dL);
+      bool wraps = false;
+      for (const auto& p : st.points) {
+        wraps = wraps || p.wrap >= 0;
+        if (p.path_point >= 0) ASSERT_NE(f.path.points[p.path_point].kind, PathPoint::Kind::Moving);
+      }
+      // the straight segments' length with every point fixed in its body at its place at q
+      auto frozen_length = [&](const Eigen::VectorXd& qh) {
+        Workspace w(model);
+        forward_kinematics(model, w, qh);
+        double L = 0;
+        for (std::size_t i = 0; i + 1 < st.points.size(); ++i)
+          if (st.surface_length[i] < 0)
+            L += (w.X_GB[st.points[i + 1].body].apply(st.points[i + 1].p_B) -
+                  w.X_GB[st.points[i].body].apply(st.points[i].p_B)).norm();
+        return L;
+      };
+      for (int i = 0; i < model.nq(); ++i) {
+        Eigen::VectorXd qp = q, qm = q;
+        qp[i] += h;
+        qm[i] -= h;
+        const double fd = (frozen_length(qp) - frozen_length(qm)) / (2 * h);
+        worst_frozen = std::max(worst_frozen, std::abs(fd - J[i]));
+        if (wraps) largest_wrap_gap = std::max(largest_wrap_gap, std::abs(J[i] - dL[i]));
+        else worst_straight = std::max(worst_straight, std::abs(J[i] - dL[i]));
+      }
+      wrapped_states += wraps;
+    }
+  }
+  std::cout << "arm26 tension Jacobian: frozen-path differences " << worst_frozen << " m, dL/dq on straight paths "
+            << worst_straight << " m, over wraps up to " << largest_wrap_gap << " m from dL/dq (" << wrapped_states
+            << " wrapped paths)\n";
+  EXPECT_LT(worst_frozen, 1e-8);
+  EXPECT_LT(worst_straight, 1e-12);
+  EXPECT_GT(wrapped_states, 40);
+  EXPECT_GT(largest_wrap_gap, 1e-4);  // the two are different quantities over a wrap
+}
+
 TEST(GeometryPath, Gait10dofConditionalAndMovingPoints) {
   REQUIRE_REFERENCE();
   const Model model = read_osim((test::reference_dir() / "gait10dof18musc_core_tests/so_spring/subject01_adjusted_spring.osim").string());

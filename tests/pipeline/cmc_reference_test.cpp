@@ -79,7 +79,7 @@ CmcCase run_case(const std::string& setup_file, const std::string& tag, bool ope
 // testCMCArm26_Thelen: rms_tols 0.01 on every state, with OpenSim's own optimizer (`run-tool
 // --opensim-ipopt`: Ipopt, L-BFGS, tolerance 1e-4, each window warm started from the last, with
 // the defaults of the Ipopt that Simbody bundles, solvers/ipopt_library.hpp). OpenSim 4.6 here:
-// worst 0.0053.
+// worst 0.0053; cohort 0.0059 (elbow speed), BICshort 0.0031.
 TEST(CmcReference, Arm26StatesWithinOpenSimToleranceWithOpenSimIpopt) {
   REQUIRE_REFERENCE();
   const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26_ipopt", true);
@@ -93,7 +93,7 @@ TEST(CmcReference, Arm26StatesWithinOpenSimToleranceWithOpenSimIpopt) {
 }
 
 // The same setup by the default solver, the exact optimum of each window's problem: within 0.01
-// on every state but BICshort's activation (measured 0.0120). The standard (2014) has a jump of
+// on every state but BICshort's activation (measured 0.0114). The standard (2014) has a jump of
 // BICshort from 0.052 to 0.088 within 10 ms at 0.53 s, where BIClong flattens: before it, its
 // BICshort is its warm-started Ipopt's stopping point below the optimum of the problem it poses,
 // which it catches up with there (Arm26WindowByWindowAgainstStandard). Held to the measured
@@ -106,7 +106,7 @@ TEST(CmcReference, Arm26StatesExactOptimum) {
   ASSERT_EQ(c.rms.size(), 16u);
   for (const auto& r : c.rms) {
     EXPECT_GT(r.n, 100) << r.label;
-    const double tol = r.label == "/forceset/BICshort/activation" ? 0.0125 : 0.01;
+    const double tol = r.label == "/forceset/BICshort/activation" ? 0.012 : 0.01;
     EXPECT_LT(r.rms, tol) << r.label;
   }
 }
@@ -114,19 +114,20 @@ TEST(CmcReference, Arm26StatesExactOptimum) {
 // arm26_Setup_CMC.xml window by window: each window starts from the standard's state at its
 // start, and the activations cohort reaches at its end are compared with the standard's there.
 // This places the BICshort gap of the exact optimum (Arm26StatesExactOptimum): from the
-// standard's own states, the optimum raises BICshort at every window before 0.52 s (by 0.014 to
-// 0.039) where the standard's decays (0.072 to 0.052); from its state at 0.52 s it reaches the
-// standard's jump to 0.088 at 0.53 s (0.0888), and from there on follows it (BICshort within
-// 0.003). Other activations: within 0.0096 of the standard's at every window end (BIClong's
-// steps are larger than the standard's). The standard's BICshort before 0.53 s is thus not the
-// optimum of the problem it poses but its warm-started Ipopt's stopping point (tolerance 1e-4,
-// the previous window's forces and multipliers as the start), which catches up with the optimum
-// at 0.53 s. With OpenSim's Ipopt (FastSolver::OpenSimIpopt) from the same states, BICshort
-// stays below the optimum too and catches up at 0.51 s (the start it is warm started from is
-// its own run's, not the standard's); from 0.54 s on its BICshort is within 4e-4 of the
-// standard's at every window end (measured 3.4e-4 at 0.54 s, 1e-5 or less at 9 of the 11), as
-// are BRA's and TRIlong's (1e-8). BIClong ends every window 0.009 above the standard by either
-// solver, TRIlat and TRImed up to 0.005: the same in the model, not in the optimizer.
+// standard's own states, the optimum raises BICshort at every window before 0.52 s (by 0.0105 to
+// 0.036) where the standard's decays (0.072 to 0.052); from its state at 0.52 s it reaches the
+// standard's jump to 0.088 at 0.53 s (0.0855), and from there on follows it (BICshort within
+// 0.003). Other activations: within 0.0072 of the standard's at every window end. The
+// standard's BICshort before 0.53 s is thus not the optimum of the problem it poses but its
+// warm-started Ipopt's stopping point (tolerance 1e-4, the previous window's forces and
+// multipliers as the start), which catches up with the optimum at 0.53 s. With OpenSim's Ipopt
+// (FastSolver::OpenSimIpopt) from the same states, BICshort stays below the optimum too and
+// comes down to the standard's stopping point (within 0.0016 at 0.51 s and 0.0011 at 0.52 s;
+// its warm start is its own previous window's solution); it catches up one window after the
+// standard, at 0.54 s, and from there on is within 1e-4 of the standard at every window end
+// (measured 4.9e-5), as are BIClong (1e-4), BRA and TRIlong (1e-8); TRIlat and TRImed within
+// 0.003. Those figures need OpenSim's force application (path_tension_jacobian): with -dL/dq
+// over the wraps, BIClong ended every window 0.009 above the standard by either solver.
 TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "arm26_core_tests" / "cmc";
@@ -182,7 +183,7 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   for (const auto& [t, a] : optimum) {
     std::cout << "  " << t << " s: BICshort " << a << " (standard " << standard_bicshort.at(t) << ")\n";
     if (t < 0.525) {
-      EXPECT_GT(a - standard_bicshort.at(t), 0.01) << t;  // the optimum above the standard's stopping point
+      EXPECT_GT(a - standard_bicshort.at(t), 0.008) << t;  // the optimum above the standard's stopping point
     } else {
       EXPECT_NEAR(a, standard_bicshort.at(t), 0.004) << t;
     }
@@ -191,7 +192,7 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   std::string where;
   const double other = worst(0, 1, false, where);
   std::cout << "  other activations: worst " << other << " (" << where << ")\n";
-  EXPECT_LT(other, 0.012);
+  EXPECT_LT(other, 0.009);
 
   // OpenSim's own optimizer from the same states
   o.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
@@ -201,24 +202,30 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
   const std::map<double, double>& ipopt = ours[bicshort];
   ASSERT_TRUE(ipopt.count(0.44) && ipopt.count(0.64));
-  bool caught_up = false;
   for (const auto& [t, a] : ipopt) {
     std::cout << "  OpenSim's Ipopt, " << t << " s: BICshort " << a << " (standard " << standard_bicshort.at(t)
               << ", optimum " << optimum.at(t) << ")\n";
-    if (!caught_up && t < 0.525) caught_up = a > optimum.at(t) - 0.002;
-    if (!caught_up) {
-      EXPECT_LT(a, optimum.at(t) - 0.005) << t;  // the stopping point below the optimum
+    // below the optimum, nearer the standard's stopping point than the optimum is, and at it by
+    // 0.51 s (the first window, 0.44 s, starts from a solution of another state)
+    if (t > 0.445 && t < 0.525) {
+      EXPECT_LT(a, optimum.at(t) - 0.002) << t;
+      EXPECT_LT(std::abs(a - standard_bicshort.at(t)), std::abs(optimum.at(t) - standard_bicshort.at(t))) << t;
     }
+    if (t > 0.505 && t < 0.525) EXPECT_NEAR(a, standard_bicshort.at(t), 0.002) << t;
   }
-  EXPECT_TRUE(caught_up);  // before 0.53 s
   double after = 0;
   for (const auto& [t, a] : ipopt)
     if (t > 0.535) after = std::max(after, std::abs(a - standard_bicshort.at(t)));
   std::cout << "  OpenSim's Ipopt from 0.54 s: BICshort within " << after << "\n";
-  EXPECT_LT(after, 4e-4);
+  EXPECT_LT(after, 1e-4);
+  double biclong_after = 0;
+  for (const auto& [t, a] : ours["/forceset/BIClong/activation"])
+    if (t > 0.535) biclong_after = std::max(biclong_after, std::abs(a - theirs["/forceset/BIClong/activation"][t]));
+  std::cout << "  OpenSim's Ipopt from 0.54 s: BIClong within " << biclong_after << "\n";
+  EXPECT_LT(biclong_after, 2e-4);
   const double other_ipopt = worst(0, 1, false, where);
   std::cout << "  OpenSim's Ipopt, other activations: worst " << other_ipopt << " (" << where << ")\n";
-  EXPECT_LT(other_ipopt, 0.013);  // measured 0.0118 (BIClong at 0.53 s, where it catches up later)
+  EXPECT_LT(other_ipopt, 0.008);  // measured 0.0059 (BIClong at 0.53 s, the window it catches up late)
 }
 
 // testCMCEMGDrivenArm_Thelen, by both solvers of the fast target

@@ -6,7 +6,8 @@
 //     Millard standards: < 0.04 and < 5 N.
 //   gait10dof18musc_core_tests/so_spring (testModelWithPassiveForces): activations < 0.025,
 //     forces < 3 N over the whole setup; and the fast path (central path) with its own figures.
-//   arm26_elbow_flex vs OpenSim 4.6 (../opensim46/arm26_elbow_flex/so): activations < 0.025.
+//   arm26_elbow_flex vs OpenSim 4.6 (../opensim46/arm26_elbow_flex/so): activations < 0.025
+//     (held to 0.002, see the test).
 // OpenSim's results are those of an Ipopt stopped at optimizer_convergence_criterion, not the
 // optimum (solvers/static_optimization.hpp). Each case runs with OpenSim's own Ipopt problem and
 // settings (SoSolve::OpenSimIpopt), within OpenSim's tolerances everywhere, and by the fast
@@ -123,7 +124,9 @@ TEST(StaticOptimizationReference, Arm26Thelen) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
   const fs::path tmp = test::temp_dir("so_arm26");
-  // as OpenSim solves (0.99 N, 1.79 N) and by the fast path (0.98 N, 1.75 N)
+  // as OpenSim solves (0.42 N, 0.47 N; activations 0.00056, 0.0010) and by the fast path
+  // (0.91 N, 0.57 N); with -dL/dq over the wraps instead of OpenSim's force application
+  // (path_tension_jacobian) they were 0.93 N, 1.81 N (0.0020, 0.0035) and 0.98 N, 1.75 N
   for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath})
   for (const char* name : {"arm26", "arm26_bounds"}) {
     const std::string setup = patched(dir / (std::string(name) + "_Setup_StaticOptimization.xml"), {}, tmp);
@@ -165,7 +168,7 @@ TEST(StaticOptimizationReference, Arm26Millard) {
   const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
   const fs::path tmp = test::temp_dir("so_arm26_millard");
   const MuscleKind millard = MuscleKind::Millard2012;
-  // as OpenSim solves, and by the fast path (4.75 N, 4.51 N)
+  // as OpenSim solves, and by the fast path (5.00 N, 3.47 N)
   for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath})
   for (const char* name : {"arm26", "arm26_bounds"}) {
     const std::string setup = patched(dir / (std::string(name) + "_Setup_StaticOptimization.xml"), {}, tmp);
@@ -173,10 +176,12 @@ TEST(StaticOptimizationReference, Arm26Millard) {
     check(std::string(name) + " Millard" + (how == SoSolve::CentralPath ? " (central path)" : ""), r,
           dir / ("std_Millard2012EquilibriumMuscle_" + std::string(name) + "_StaticOptimization_activation.sto"),
           dir / ("std_Millard2012EquilibriumMuscle_" + std::string(name) + "_StaticOptimization_force.sto"), 0.04,
-          // OpenSim's tolerance; cohort: 4.68 N on arm26 (BICshort), 4.42 N on arm26_bounds
-          // (BIClong). The standards date from 2012 (OpenSim 3.0's Millard curves): the
-          // differences are systematic over the motion (BIClong activation 0.043 lower at
-          // 0.25 s), a model difference, not the solver's
+          // OpenSim's tolerance; cohort: 4.90 N on arm26 (BICshort), 3.28 N on arm26_bounds
+          // (BIClong). The standards date from 2014 (the Thelen file read as a Millard muscle,
+          // that version's Millard defaults): the differences are systematic over the motion
+          // (BICshort 8 N below, BIClong 3 N above at 0.25 s, decaying to 0 by 0.65 s) where the
+          // Thelen standards of the same motion and paths are met to 0.42 N, a difference in
+          // the Millard muscle, not the solver's or the paths'
           5.0);
   }
 }
@@ -281,10 +286,13 @@ TEST(StaticOptimizationReference, Arm26ElbowFlexOpenSim46) {
               {{"model_file", (dir / "arm26.osim").string()},
                {"coordinates_file", (dir / "InverseKinematics/arm26_InverseKinematics.mot").string()}},
               tmp);
+  // OpenSim's 0.025, and the measured figures: 0.00069 as OpenSim solves, 0.0011 by the central
+  // path (BICshort). Both need OpenSim's force application over the wraps (path_tension_jacobian):
+  // with -dL/dq they were 0.0023 and 0.0024 (BIClong), which 0.002 would not let pass.
   for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath}) {
     const SoRun r = run(setup, tmp, nullptr, how);
     check(std::string("arm26_elbow_flex vs 4.6") + (how == SoSolve::CentralPath ? " (central path)" : ""), r,
-          test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto", {}, 0.025, 0);
+          test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto", {}, 0.002, 0);
   }
 }
 

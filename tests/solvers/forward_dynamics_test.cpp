@@ -81,7 +81,7 @@ TEST(ForwardDynamics, ActivationFollowsTheClosedFormSolution) {
 }
 
 TEST(ForwardDynamics, AccelerationsSatisfyInverseDynamics) {
-  // RNEA at the computed q̈ equals the muscles' generalized forces Σ r F
+  // RNEA at the computed q̈ equals the muscles' generalized forces -Σ J F (path_tension_jacobian)
   const Model m = upper_limb();
   const ForwardDynamicsModel fd = make_forward_dynamics_model(m);
   Workspace ws(m);
@@ -97,8 +97,10 @@ TEST(ForwardDynamics, AccelerationsSatisfyInverseDynamics) {
   forward_kinematics(m, ws, q);
   compute_ground_subspaces(m, ws, q);
   for (int k = 0; k < fd.muscle_count(); ++k) {
-    geometry_path_moment_arms(m, ws, q, m.forces[fd.muscles[k]].path, r);
-    tau += r * out.tendon_force[k];
+    PathState path;
+    compute_path(m, ws, q, m.forces[fd.muscles[k]].path, path);
+    path_tension_jacobian(m, ws, q, m.forces[fd.muscles[k]].path, path, r);  // as OpenSim applies tension
+    tau -= r * out.tendon_force[k];
     EXPECT_GT(out.tendon_force[k], 0);
   }
   const Eigen::VectorXd id = rnea(m, ws, q, qd, ydot.segment(4, 4));
