@@ -28,6 +28,35 @@ Eigen::VectorXd state_at(const Model& model, double s, int shift) {
   return q;
 }
 
+// f(q, muscle, its path at q, ws holding q's poses and subspaces) for every muscle at `states`
+// states spread over the coordinates' ranges
+template <class F>
+void for_each_muscle_path(const Model& model, int states, F&& f) {
+  Workspace ws(model);
+  for (int k = 0; k < states; ++k) {
+    const Eigen::VectorXd q = state_at(model, (k + 0.5) / states, k);
+    forward_kinematics(model, ws, q);
+    compute_ground_subspaces(model, ws, q);
+    for (const Force& m : model.forces) {
+      if (m.category != Force::Category::Muscle) continue;
+      PathState st;
+      compute_path(model, ws, q, m.path, st);
+      f(q, m, st, ws, k);
+    }
+  }
+}
+
+// -dL/dq_i by central differences of the path length, step h
+double fd_moment_arm(const Model& model, const Eigen::VectorXd& q, const GeometryPath& path, int i, double h) {
+  Eigen::VectorXd qp = q, qm = q;
+  qp[i] += h;
+  qm[i] -= h;
+  Workspace wp(model), wm(model);
+  forward_kinematics(model, wp, qp);
+  forward_kinematics(model, wm, qm);
+  return -(geometry_path_length(model, wp, qp, path) - geometry_path_length(model, wm, qm, path)) / (2 * h);
+}
+
 struct Worst {
   double err = 0;
   std::string where;
@@ -38,40 +67,25 @@ struct Worst {
 // `which`: 0 every path and state, 1 states where the path touches no wrap object, 2 states
 // where it wraps
 Worst check_model(const Model& model, int states, int* unsupported, int which = 0) {
-  Workspace ws(model);
   Worst worst;
   const double h = 1e-7;
   Eigen::VectorXd r(model.nq());
-  for (int k = 0; k < states; ++k) {
-    const Eigen::VectorXd q = state_at(model, (k + 0.5) / states, k);
-    forward_kinematics(model, ws, q);
-    compute_ground_subspaces(model, ws, q);
-    for (const Force& f : model.forces) {
-      if (f.category != Force::Category::Muscle) continue;
-      PathState st;
-      compute_path(model, ws, q, f.path, st);
-      bool wraps = false;
-      for (const auto& p : st.points) wraps = wraps || p.wrap >= 0;
-      if ((which == 1 && wraps) || (which == 2 && !wraps)) continue;
-      if (unsupported) *unsupported += st.unsupported_wraps;
-      geometry_path_moment_arms(model, ws, q, f.path, r);
-      for (int i = 0; i < model.nq(); ++i) {
-        Eigen::VectorXd qp = q, qm = q;
-        qp[i] += h;
-        qm[i] -= h;
-        Workspace wp(model), wm(model);
-        forward_kinematics(model, wp, qp);
-        forward_kinematics(model, wm, qm);
-        const double fd = -(geometry_path_length(model, wp, qp, f.path) - geometry_path_length(model, wm, qm, f.path)) / (2 * h);
-        const double e = std::abs(fd - r[i]);
-        if (e > worst.err) {
-          worst.err = e;
-          worst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": analytic " +
-                        std::to_string(r[i]) + " fd " + std::to_string(fd);
-        }
+  for_each_muscle_path(model, states, [&](const Eigen::VectorXd& q, const Force& f, const PathState& st, Workspace& ws, int k) {
+    bool wraps = false;
+    for (const auto& p : st.points) wraps = wraps || p.wrap >= 0;
+    if ((which == 1 && wraps) || (which == 2 && !wraps)) return;
+    if (unsupported) *unsupported += st.unsupported_wraps;
+    geometry_path_moment_arms(model, ws, q, f.path, r);
+    for (int i = 0; i < model.nq(); ++i) {
+      const double fd = fd_moment_arm(model, q, f.path, i, h);
+      const double e = std::abs(fd - r[i]);
+      if (e > worst.err) {
+        worst.err = e;
+        worst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": analytic " +
+                      std::to_string(r[i]) + " fd " + std::to_string(fd);
       }
     }
-  }
+  });
   return worst;
 }
 
@@ -114,49 +128,40 @@ TEST(GeometryPath, MomentArmsMatchFiniteDifferencesArm26) {
 TEST(GeometryPath, TensionJacobianFreezesTheTangentPointsArm26) {
   REQUIRE_REFERENCE();
   const Model model = read_osim((test::reference_dir() / "arm26_core_tests/so/arm26.osim").string());
-  Workspace ws(model);
   const double h = 1e-7;
   Eigen::VectorXd J(model.nq()), dL(model.nq());
   double worst_frozen = 0, worst_straight = 0, largest_wrap_gap = 0;
   int wrapped_states = 0;
-  for (int k = 0; k < 40; ++k) {
-    const Eigen::VectorXd q = state_at(model, (k + 0.5) / 40, k);
-    forward_kinematics(model, ws, q);
-    compute_ground_subspaces(model, ws, q);
-    for (const Force& f : model.forces) {
-      if (f.category != Force::Category::Muscle) continue;
-      PathState st;
-      compute_path(model, ws, q, f.path, st);
-      path_tension_jacobian(model, ws, q, f.path, st, J);
-      path_length_gradient(model, ws, q, f.path, st, dL);
-      bool wraps = false;
-      for (const auto& p : st.points) {
-        wraps = wraps || p.wrap >= 0;
-        if (p.path_point >= 0) ASSERT_NE(f.path.points[p.path_point].kind, PathPoint::Kind::Moving);
-      }
-      // the straight segments' length with every point fixed in its body at its place at q
-      auto frozen_length = [&](const Eigen::VectorXd& qh) {
-        Workspace w(model);
-        forward_kinematics(model, w, qh);
-        double L = 0;
-        for (std::size_t i = 0; i + 1 < st.points.size(); ++i)
-          if (st.surface_length[i] < 0)
-            L += (w.X_GB[st.points[i + 1].body].apply(st.points[i + 1].p_B) -
-                  w.X_GB[st.points[i].body].apply(st.points[i].p_B)).norm();
-        return L;
-      };
-      for (int i = 0; i < model.nq(); ++i) {
-        Eigen::VectorXd qp = q, qm = q;
-        qp[i] += h;
-        qm[i] -= h;
-        const double fd = (frozen_length(qp) - frozen_length(qm)) / (2 * h);
-        worst_frozen = std::max(worst_frozen, std::abs(fd - J[i]));
-        if (wraps) largest_wrap_gap = std::max(largest_wrap_gap, std::abs(J[i] - dL[i]));
-        else worst_straight = std::max(worst_straight, std::abs(J[i] - dL[i]));
-      }
-      wrapped_states += wraps;
+  for_each_muscle_path(model, 40, [&](const Eigen::VectorXd& q, const Force& f, const PathState& st, Workspace& ws, int) {
+    path_tension_jacobian(model, ws, q, f.path, st, J);
+    path_length_gradient(model, ws, q, f.path, st, dL);
+    bool wraps = false;
+    for (const auto& p : st.points) {
+      wraps = wraps || p.wrap >= 0;
+      if (p.path_point >= 0) ASSERT_NE(f.path.points[p.path_point].kind, PathPoint::Kind::Moving);
     }
-  }
+    // the straight segments' length with every point fixed in its body at its place at q
+    auto frozen_length = [&](const Eigen::VectorXd& qh) {
+      Workspace w(model);
+      forward_kinematics(model, w, qh);
+      double L = 0;
+      for (std::size_t i = 0; i + 1 < st.points.size(); ++i)
+        if (st.surface_length[i] < 0)
+          L += (w.X_GB[st.points[i + 1].body].apply(st.points[i + 1].p_B) -
+                w.X_GB[st.points[i].body].apply(st.points[i].p_B)).norm();
+      return L;
+    };
+    for (int i = 0; i < model.nq(); ++i) {
+      Eigen::VectorXd qp = q, qm = q;
+      qp[i] += h;
+      qm[i] -= h;
+      const double fd = (frozen_length(qp) - frozen_length(qm)) / (2 * h);
+      worst_frozen = std::max(worst_frozen, std::abs(fd - J[i]));
+      if (wraps) largest_wrap_gap = std::max(largest_wrap_gap, std::abs(J[i] - dL[i]));
+      else worst_straight = std::max(worst_straight, std::abs(J[i] - dL[i]));
+    }
+    wrapped_states += wraps;
+  });
   std::cout << "arm26 tension Jacobian: frozen-path differences " << worst_frozen << " m, dL/dq on straight paths "
             << worst_straight << " m, over wraps up to " << largest_wrap_gap << " m from dL/dq (" << wrapped_states
             << " wrapped paths)\n";
@@ -362,55 +367,37 @@ TEST(WrapSphere, UpperLimbMomentArmsMatchFiniteDifferences) {
                     "datasets/models/upper_limb.osim";
   if (!std::filesystem::exists(file)) GTEST_SKIP() << "missing " << file;
   const Model model = read_osim(file.string());
-  Workspace ws(model);
   Eigen::VectorXd r(model.nq());
   Worst sphere_only, other;
   int checked = 0, sphere_wrapped = 0, skipped = 0;
-  for (int k = 0; k < 8; ++k) {
-    const Eigen::VectorXd q = state_at(model, (k + 0.5) / 8, k);
-    forward_kinematics(model, ws, q);
-    compute_ground_subspaces(model, ws, q);
-    for (const Force& f : model.forces) {
-      if (f.category != Force::Category::Muscle) continue;
-      PathState st;
-      compute_path(model, ws, q, f.path, st);
-      EXPECT_EQ(st.unsupported_wraps, 0) << f.name;
-      bool on_sphere = false, on_other = false;
-      for (const auto& p : st.points)
-        if (p.wrap >= 0) {
-          const bool sph = model.wrap_objects[f.path.wraps[p.wrap].wrap_object].type == "WrapSphere";
-          on_sphere = on_sphere || sph;
-          on_other = on_other || !sph;
-        }
-      sphere_wrapped += on_sphere;
-      geometry_path_moment_arms(model, ws, q, f.path, r);
-      for (int i = 0; i < model.nq(); ++i) {
-        auto fd = [&](double h) {
-          Eigen::VectorXd qp = q, qm = q;
-          qp[i] += h;
-          qm[i] -= h;
-          Workspace wp(model), wm(model);
-          forward_kinematics(model, wp, qp);
-          forward_kinematics(model, wm, qm);
-          return -(geometry_path_length(model, wp, qp, f.path) - geometry_path_length(model, wm, qm, f.path)) / (2 * h);
-        };
-        const double fd7 = fd(1e-7), fd5 = fd(1e-5);
-        // a wrap transition within 1e-5 of the state: the length has a kink, skip it
-        if (std::abs(fd7 - fd5) > 1e-6) {
-          ++skipped;
-          continue;
-        }
-        ++checked;
-        const double e = std::abs(fd7 - r[i]);
-        Worst& wst = on_other ? other : sphere_only;
-        if (e > wst.err) {
-          wst.err = e;
-          wst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": analytic " +
-                      std::to_string(r[i]) + " fd " + std::to_string(fd7);
-        }
+  for_each_muscle_path(model, 8, [&](const Eigen::VectorXd& q, const Force& f, const PathState& st, Workspace& ws, int k) {
+    EXPECT_EQ(st.unsupported_wraps, 0) << f.name;
+    bool on_sphere = false, on_other = false;
+    for (const auto& p : st.points)
+      if (p.wrap >= 0) {
+        const bool sph = model.wrap_objects[f.path.wraps[p.wrap].wrap_object].type == "WrapSphere";
+        on_sphere = on_sphere || sph;
+        on_other = on_other || !sph;
+      }
+    sphere_wrapped += on_sphere;
+    geometry_path_moment_arms(model, ws, q, f.path, r);
+    for (int i = 0; i < model.nq(); ++i) {
+      const double fd7 = fd_moment_arm(model, q, f.path, i, 1e-7), fd5 = fd_moment_arm(model, q, f.path, i, 1e-5);
+      // a wrap transition within 1e-5 of the state: the length has a kink, skip it
+      if (std::abs(fd7 - fd5) > 1e-6) {
+        ++skipped;
+        continue;
+      }
+      ++checked;
+      const double e = std::abs(fd7 - r[i]);
+      Worst& wst = on_other ? other : sphere_only;
+      if (e > wst.err) {
+        wst.err = e;
+        wst.where = f.name + " / " + model.coordinates[i].name + " state " + std::to_string(k) + ": analytic " +
+                    std::to_string(r[i]) + " fd " + std::to_string(fd7);
       }
     }
-  }
+  });
   std::cout << "upper_limb moment arms: " << checked << " checked (" << skipped << " near transitions), "
             << sphere_wrapped << " sphere-wrapped paths; straight/sphere " << sphere_only.err << " m ("
             << sphere_only.where << "), over cylinders " << other.err << " m (" << other.where << ")\n";
