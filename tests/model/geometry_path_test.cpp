@@ -138,7 +138,9 @@ TEST(GeometryPath, TensionJacobianFreezesTheTangentPointsArm26) {
     bool wraps = false;
     for (const auto& p : st.points) {
       wraps = wraps || p.wrap >= 0;
-      if (p.path_point >= 0) ASSERT_NE(f.path.points[p.path_point].kind, PathPoint::Kind::Moving);
+      if (p.path_point >= 0) {
+        ASSERT_NE(f.path.points[p.path_point].kind, PathPoint::Kind::Moving);
+      }
     }
     // the straight segments' length with every point fixed in its body at its place at q
     auto frozen_length = [&](const Eigen::VectorXd& qh) {

@@ -211,7 +211,9 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
       EXPECT_LT(a, optimum.at(t) - 0.002) << t;
       EXPECT_LT(std::abs(a - standard_bicshort.at(t)), std::abs(optimum.at(t) - standard_bicshort.at(t))) << t;
     }
-    if (t > 0.505 && t < 0.525) EXPECT_NEAR(a, standard_bicshort.at(t), 0.002) << t;
+    if (t > 0.505 && t < 0.525) {
+      EXPECT_NEAR(a, standard_bicshort.at(t), 0.002) << t;
+    }
   }
   double after = 0;
   for (const auto& [t, a] : ipopt)
