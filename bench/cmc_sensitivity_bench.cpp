@@ -13,7 +13,6 @@
 #include <string>
 #include <vector>
 
-#include "model/function.hpp"
 #include "pipeline/run_cmc.hpp"
 #include "pipeline/setup.hpp"
 #include "pipeline/sto.hpp"
@@ -29,33 +28,14 @@ struct Worst {
 };
 
 // the largest RMS over the columns of `b` whose label ends with `suffix` of (a splined at b's
-// rows − b), times `scale`
+// rows − b), times `scale` (compare_columns, b as the result, a as the standard)
 Worst worst_column(const Table& a, const Table& b, const std::string& suffix, double scale = 1) {
   Worst w;
-  const double t0 = std::max(a.time[0], b.time[0]), t1 = std::min(a.time[a.rows() - 1], b.time[b.rows() - 1]);
-  std::vector<double> x(a.time.data(), a.time.data() + a.rows());
-  for (int c = 0; c < b.cols(); ++c) {
-    const std::string& l = b.labels[c];
-    if (!l.ends_with(suffix)) continue;
-    const int ca = a.column(l);
-    if (ca < 0) continue;
-    std::vector<double> y(a.rows());
-    for (Eigen::Index r = 0; r < a.rows(); ++r) y[r] = a.data(r, ca);
-    const FunctionPtr f = make_gcv_spline(2, x, y, 0.0);
-    double s = 0;
-    int n = 0;
-    for (Eigen::Index r = 0; r < b.rows(); ++r) {
-      if (b.time[r] < t0 - 1e-9 || b.time[r] > t1 + 1e-9) continue;
-      const double d = scale * (f->value(b.time[r]) - b.data(r, c));
-      s += d * d;
-      ++n;
-    }
-    const double rms = std::sqrt(s / std::max(n - 1, 1));
-    if (rms > w.rms) {
-      // the component's name: the path's element before the quantity
-      const auto e = l.rfind('/'), b0 = l.rfind('/', e - 1);
-      w = {rms, l.substr(b0 + 1, e - b0 - 1)};
-    }
+  for (const ColumnRms& c : compare_columns(b, a)) {
+    if (!c.label.ends_with(suffix) || scale * c.rms <= w.rms) continue;
+    // the component's name: the path's element before the quantity
+    const auto e = c.label.rfind('/'), b0 = c.label.rfind('/', e - 1);
+    w = {scale * c.rms, c.label.substr(b0 + 1, e - b0 - 1)};
   }
   return w;
 }

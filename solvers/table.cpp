@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "model/error.hpp"
+#include "model/function.hpp"
 #include "model/xml.hpp"
 
 namespace cohort {
@@ -95,6 +96,34 @@ LabelKey canonical_label(std::string_view label) {
       return {std::string(label.substr(0, dot)), std::string(suffix)};
   }
   return {std::string(label), ""};
+}
+
+std::vector<ColumnRms> compare_columns(const Table& result, const Table& standard) {
+  std::vector<ColumnRms> out;
+  const double t0 = std::max(result.time[0], standard.time[0]);
+  const double t1 = std::min(result.time[result.rows() - 1], standard.time[standard.rows() - 1]);
+  std::vector<double> x(standard.time.data(), standard.time.data() + standard.rows());
+  for (int c = 0; c < standard.cols(); ++c) {
+    const int rc = result.column(standard.labels[c]);
+    if (rc < 0) continue;
+    std::vector<double> y(standard.rows());
+    for (Eigen::Index r = 0; r < standard.rows(); ++r) y[r] = standard.data(r, c);
+    const FunctionPtr f = make_gcv_spline(2, x, y, 0.0);
+    ColumnRms cr;
+    cr.label = standard.labels[c];
+    cr.range = standard.data.col(c).maxCoeff() - standard.data.col(c).minCoeff();
+    double s = 0;
+    for (Eigen::Index r = 0; r < result.rows(); ++r) {
+      const double t = result.time[r];
+      if (t < t0 - 1e-9 || t > t1 + 1e-9) continue;
+      const double d = result.data(r, rc) - f->value(t);
+      s += d * d;
+      ++cr.n;
+    }
+    cr.rms = std::sqrt(s / std::max(cr.n - 1, 1));
+    out.push_back(cr);
+  }
+  return out;
 }
 
 }  // namespace cohort

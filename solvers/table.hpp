@@ -70,6 +70,17 @@ struct Table {
   void check_shape() const;
 };
 
+/// One column of OpenSim's CHECK_STORAGE_AGAINST_STANDARD: the standard splined (cubic,
+/// interpolating), evaluated at the result's times within the common range, and
+/// sqrt(Σd²/(N−1)) in the files' units.
+struct ColumnRms {
+  std::string label;
+  double rms = 0, range = 0;  ///< range: the standard column's peak to peak
+  int n = 0;
+};
+/// Every column of `standard` that `result` has (same label), compared as above.
+std::vector<ColumnRms> compare_columns(const Table& result, const Table& standard);
+
 /// A column label reduced to what it is about: a coordinate or component name and a quantity.
 struct LabelKey {
   std::string name;

@@ -23,15 +23,8 @@ std::string slurp(const std::filesystem::path& p);
 /// Runs a shell command; its exit code (-1 when it did not exit).
 int shell(const std::string& cmd);
 
-/// One column of OpenSim's CHECK_STORAGE_AGAINST_STANDARD: the standard splined (cubic,
-/// interpolating), evaluated at the result's times within the common range, and
-/// sqrt(Σd²/(N−1)) in the files' units.
-struct ColumnRms {
-  std::string label;
-  double rms = 0, range = 0;  ///< range: the standard column's peak to peak
-  int n = 0;
-};
-std::vector<ColumnRms> compare_columns(const cohort::Table& result, const cohort::Table& standard);
+using cohort::ColumnRms;       // solvers/table.hpp
+using cohort::compare_columns;
 /// A states standard's 3.x labels (`BIClong.activation`, `r_elbow_flex_u`, bare coordinate
 /// names) renamed to the result's 4.x state paths for the same quantity, so compare_columns
 /// pairs them.

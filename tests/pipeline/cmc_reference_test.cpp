@@ -183,7 +183,7 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   for (const auto& [t, a] : optimum) {
     std::cout << "  " << t << " s: BICshort " << a << " (standard " << standard_bicshort.at(t) << ")\n";
     if (t < 0.525) {
-      EXPECT_GT(a - standard_bicshort.at(t), 0.008) << t;  // the optimum above the standard's stopping point
+      EXPECT_GT(a - standard_bicshort.at(t), 0.01) << t;  // the optimum above the standard's stopping point
     } else {
       EXPECT_NEAR(a, standard_bicshort.at(t), 0.004) << t;
     }
