@@ -387,8 +387,12 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   kq.name = "Kinematics_q";
   write(kq, "_Kinematics_q.sto");
 
-  ctx.log(fmt::format("computed muscle control done: {} windows, {} integrator steps, {:.3f} s{}", R.windows,
-                      R.integrator_steps, R.seconds, R.ok() ? "" : " — " + R.message));
+  const std::string ipopt = R.fast_target_in_process + R.fast_target_by_ipopt == 0
+                                ? std::string()
+                                : fmt::format(" (OpenSim's Ipopt: {} windows in process, {} by Ipopt itself)",
+                                              R.fast_target_in_process, R.fast_target_by_ipopt);
+  ctx.log(fmt::format("computed muscle control done: {} windows, {} integrator steps, {:.3f} s{}{}", R.windows,
+                      R.integrator_steps, R.seconds, ipopt, R.ok() ? "" : " — " + R.message));
   if (summary) {
     summary->status = R.status;
     summary->message = R.message;

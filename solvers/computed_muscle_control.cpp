@@ -17,7 +17,7 @@
 #include "model/geometry_path.hpp"
 #include "model/kinematics.hpp"
 #include "model/passive_forces.hpp"
-#include "solvers/ipopt_library.hpp"
+#include "solvers/simtk_ipopt_qp.hpp"
 #include "solvers/static_optimization.hpp"
 
 namespace cohort {
@@ -277,62 +277,10 @@ bool dual_newton_qp(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Ei
 // (CMCTool's settings of SimTK::Optimizer's InteriorPoint), μ's floor and the warm start's push
 // as in the Ipopt Simbody bundles (add_simtk_ipopt_options). Its loose optimum, not the exact
 // one, is what OpenSim's results carry: on arm26 its BICshort stays below the optimum until
-// 0.53 s, then catches up within a window, as the standard's does. Ipopt is opened with
-// dlopen, as static optimization opens it (solvers/ipopt_library.hpp).
-
-// Ipopt when it can be opened, else nullptr (the exact QP is used then); the caller holds
-// ipopt_mutex(). A failure to open it is not retried in every window.
-const IpoptLibrary* cmc_ipopt() {
-  static bool unavailable = false;
-  if (unavailable) return nullptr;
-  try {
-    return &ipopt_library();
-  } catch (const std::runtime_error&) {
-    unavailable = true;
-    return nullptr;
-  }
-}
-
-struct FastTarget {
-  Eigen::MatrixXd A;         // w × accelerations per newton (tasks × actuators)
-  Eigen::VectorXd b;         // w × q̈* − w × (bias acceleration): constraint c = b − A f
-  Eigen::VectorXd recip_F2;  // 1 / F²
-  Eigen::VectorXd linear;    // the state tasks' gradient terms
-};
-
-Bool ft_f(Index n, Number* x, Bool, Number* f, UserDataPtr u) {
-  const FastTarget& T = *static_cast<FastTarget*>(u);
-  double s = 0;
-  for (Index i = 0; i < n; ++i) s += x[i] * x[i] * T.recip_F2[i];
-  *f = s;
-  return TRUE;
-}
-Bool ft_grad(Index n, Number* x, Bool, Number* g, UserDataPtr u) {
-  const FastTarget& T = *static_cast<FastTarget*>(u);
-  for (Index i = 0; i < n; ++i) g[i] = 2 * x[i] * T.recip_F2[i] + T.linear[i];
-  return TRUE;
-}
-Bool ft_g(Index n, Number* x, Bool, Index m, Number* g, UserDataPtr u) {
-  const FastTarget& T = *static_cast<FastTarget*>(u);
-  Eigen::Map<Eigen::VectorXd>(g, m) = T.b - T.A * Eigen::Map<const Eigen::VectorXd>(x, n);
-  return TRUE;
-}
-Bool ft_jac(Index n, Number*, Bool, Index m, Index, Index* iRow, Index* jCol, Number* values, UserDataPtr u) {
-  const FastTarget& T = *static_cast<FastTarget*>(u);
-  Index k = 0;
-  for (Index i = 0; i < m; ++i)
-    for (Index j = 0; j < n; ++j, ++k) {
-      if (values) values[k] = -T.A(i, j);
-      else {
-        iRow[k] = i;
-        jCol[k] = j;
-      }
-    }
-  return TRUE;
-}
-Bool ft_h(Index, Number*, Bool, Number, Index, Number*, Bool, Index, Index*, Index*, Number*, UserDataPtr) {
-  return FALSE;  // limited-memory Hessian
-}
+// 0.53 s, then catches up within a window, as the standard's does. Ipopt's iterations on this
+// quadratic program run in process (solvers/simtk_ipopt_qp.hpp, Debian's Ipopt 3.11.9 step for
+// step, to round-off); a window where they leave the path followed there goes to Ipopt itself,
+// opened with dlopen as static optimization opens it (solvers/ipopt_library.hpp).
 
 struct Runner {
   const CmcProblem& P;
@@ -418,48 +366,42 @@ struct Runner {
   bool solve_fast_ipopt(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Eigen::VectorXd& w,
                         const Eigen::VectorXd& F, const Eigen::VectorXd& lo, const Eigen::VectorXd& hi,
                         const Eigen::VectorXd& linear, Eigen::VectorXd& f) {
-    FastTarget T;
-    T.A = w.asDiagonal() * A * F.cwiseInverse().asDiagonal();
-    T.b = w.asDiagonal() * b;
-    T.recip_F2 = F.cwiseProduct(F).cwiseInverse();
-    T.linear = linear;
-    const Index n = static_cast<Index>(F.size()), m = static_cast<Index>(A.rows());
-    Eigen::VectorXd xl(n), xu(n), gl = Eigen::VectorXd::Zero(m), gu = Eigen::VectorXd::Zero(m);
-    for (Index j = 0; j < n; ++j) {
-      xl[j] = std::min(lo[j] * F[j], hi[j] * F[j]);
-      xu[j] = std::max(lo[j] * F[j], hi[j] * F[j]);
+    const Eigen::Index n = F.size(), m = A.rows();
+    SimTKIpoptQp qp;
+    qp.A = w.asDiagonal() * A * F.cwiseInverse().asDiagonal();
+    qp.b = w.asDiagonal() * b;
+    qp.q = F.cwiseProduct(F).cwiseInverse();
+    qp.l = linear;
+    qp.lower.resize(n);
+    qp.upper.resize(n);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      qp.lower[j] = std::min(lo[j] * F[j], hi[j] * F[j]);
+      qp.upper[j] = std::max(lo[j] * F[j], hi[j] * F[j]);
     }
-    std::lock_guard<std::mutex> lock(ipopt_mutex());
-    const IpoptLibrary* ip = cmc_ipopt();
-    if (!ip) return false;
-    IpoptProblem prob = ip->create(n, xl.data(), xu.data(), m, gl.data(), gu.data(), n * m, 0, 0, &ft_f, &ft_g,
-                                   &ft_grad, &ft_jac, &ft_h);
-    if (!prob) return false;
-    const bool warm = ipopt_warm && mult_lo.size() == n && mult_g.size() == m;
-    if (!warm) {
-      mult_g = Eigen::VectorXd::Zero(m);
-      mult_lo = Eigen::VectorXd::Zero(n);
-      mult_hi = Eigen::VectorXd::Zero(n);
-    }
-    Eigen::VectorXd x = f_prev.size() == n ? f_prev : Eigen::VectorXd::Zero(n);
-    // CMCTool's settings of SimTK::Optimizer (ipopt_library.hpp); Ipopt scales the objective by
-    // its gradient at the start as given, fixed variables (xl = xu) left out
+    // CMCTool's settings of SimTK::Optimizer (ipopt_library.hpp)
     SimTKIpoptSettings simtk;
     simtk.tolerance = O.optimizer_tolerance;
     simtk.max_iterations = O.optimizer_max_iterations;
     simtk.max_gradient = 100;
-    Eigen::VectorXd grad(n);
-    ft_grad(n, x.data(), TRUE, grad.data(), &T);
-    for (Index j = 0; j < n; ++j)
-      if (xl[j] < xu[j]) simtk.start_gradient = std::max(simtk.start_gradient, std::abs(grad[j]));
-    simtk.warm_start = warm;
-    add_simtk_ipopt_options(*ip, prob, simtk);
-    double obj = 0;
-    const ApplicationReturnStatus st =
-        ip->solve(prob, x.data(), nullptr, &obj, mult_g.data(), mult_lo.data(), mult_hi.data(), &T);
-    ip->free(prob);
-    if (!(st == Solve_Succeeded || st == Solved_To_Acceptable_Level) || !x.allFinite()) return false;
+    simtk.warm_start = ipopt_warm && mult_lo.size() == n && mult_g.size() == m;
+    Eigen::VectorXd x = f_prev.size() == n ? f_prev : Eigen::VectorXd::Zero(n);
+    Eigen::VectorXd y = mult_g, zl = mult_lo, zu = mult_hi;
+    if (O.fast_target_record) O.fast_target_record->push_back({qp, simtk, x, y, zl, zu});
+    // Ipopt's iterations in process (simtk_ipopt_qp.hpp); Ipopt itself where they leave the
+    // path followed there
+    SimTKIpoptQpResult r = solve_simtk_ipopt_qp(qp, simtk, x, y, zl, zu);
+    if (r.status == SimTKIpoptQpResult::Status::Unsupported) {
+      ++R.fast_target_by_ipopt;
+      x = f_prev.size() == n ? f_prev : Eigen::VectorXd::Zero(n);
+      r = solve_simtk_qp_by_ipopt(qp, simtk, x, y, zl, zu);
+    } else {
+      ++R.fast_target_in_process;
+    }
+    if (r.status != SimTKIpoptQpResult::Status::Solved || !x.allFinite()) return false;
     f = x;
+    mult_g = y;
+    mult_lo = zl;
+    mult_hi = zu;
     ipopt_warm = true;
     return true;
   }

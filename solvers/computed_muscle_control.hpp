@@ -108,6 +108,7 @@ struct CmcProblem {
 };
 
 struct CmcResult;
+struct SimTKIpoptQpCase;  // solvers/simtk_ipopt_qp.hpp
 
 struct CmcOptions {
   /// The window T (s), OpenSim's cmc_time_window. Default 0.01.
@@ -122,6 +123,9 @@ struct CmcOptions {
   /// where Ipopt fails (or a process without Ipopt) takes the exact QP.
   enum class FastSolver { OpenSimIpopt, ExactQP };
   FastSolver fast_solver = FastSolver::ExactQP;
+  /// Tests and diagnostics: with FastSolver::OpenSimIpopt every window's fast target as handed
+  /// to Ipopt (problem, settings, start) is appended here.
+  std::vector<SimTKIpoptQpCase>* fast_target_record = nullptr;
   /// optimization_convergence_tolerance and optimizer_max_iterations of the setup
   /// (defaults 1e-4, 100).
   double optimizer_tolerance = 1e-4;
@@ -194,6 +198,9 @@ struct CmcResult {
   Eigen::MatrixXd position_errors;
   std::vector<CmcFailure> failures;
   int windows = 0;
+  /// FastSolver::OpenSimIpopt: windows whose Ipopt iterations ran in process
+  /// (simtk_ipopt_qp.hpp) and windows that needed Ipopt itself
+  int fast_target_in_process = 0, fast_target_by_ipopt = 0;
   long integrator_steps = 0;
   double seconds = 0;
   bool ok() const { return status == Status::Success; }

@@ -4,6 +4,8 @@
 // METIS at start-up. Static optimization and CMC's OpenSim-style fast target share it.
 #include <IpStdCInterface.h>
 
+#include "solvers/simtk_ipopt_qp.hpp"  // SimTKIpoptSettings
+
 #include <mutex>
 
 namespace cohort {
@@ -27,27 +29,6 @@ const IpoptLibrary& ipopt_library();
 /// Debian's Ipopt uses sequential MUMPS, which is not thread-safe: every Ipopt call of the
 /// process holds this lock.
 std::mutex& ipopt_mutex();
-
-/// SimTK::Optimizer's default constraintTolerance (Ipopt's constr_viol_tol and
-/// acceptable_constr_viol_tol), which neither StaticOptimization nor CMCTool changes.
-inline constexpr double kSimTKConstraintTolerance = 1e-4;
-
-/// What SimTK::InteriorPointOptimizer::optimize hands its Ipopt (OpenSim's optimizer for static
-/// optimization and CMC's fast target), and what that Ipopt does by default where Debian's does
-/// otherwise.
-struct SimTKIpoptSettings {
-  /// SimTK::Optimizer's convergence tolerance (tol and the dual-infeasibility and
-  /// complementarity tolerances, their acceptable_ twins alike)
-  double tolerance = 1e-4;
-  int max_iterations = 100;
-  /// nlp_scaling_max_gradient as the tool sets it (StaticOptimization 1, CMCTool 100)
-  double max_gradient = 100;
-  /// the largest |∂f/∂x_i| at the starting point over the variables that are not fixed: Ipopt's
-  /// gradient-based objective scaling df = min(1, max_gradient / it)
-  double start_gradient = 0;
-  /// from the second solve on: warm_start_init_point (the x and multipliers of the last solve)
-  bool warm_start = false;
-};
 
 /// Sets the options of `s` on an Ipopt problem: Simbody's wrapper's (adaptive μ, L-BFGS with a
 /// history of 500, SimTK's constraintTolerance, obj_scaling_factor 1), and two defaults of the

@@ -1,0 +1,98 @@
+#pragma once
+// The iterations of OpenSim's Ipopt on CMC's fast target, in process and dense.
+//
+// OpenSim's CMC results carry the point where its Ipopt stops in every window, not the
+// optimum (computed_muscle_control.cpp, ActuatorForceTargetFast). Running Debian's Ipopt 3.11.9
+// for that costs about 1 ms per iteration on an 8-force problem: MUMPS 5.5 sizes a save file
+// at every solve, Ipopt 3.11 times each step with getrusage, and each L-BFGS column is its own
+// MUMPS call. The fast target is a quadratic program,
+//     min Σ q_i x_i² + l_i x_i   s.t.   b − A x = 0,   lo ≤ x ≤ hi   (every bound finite),
+// and on it Ipopt takes one path through its algorithm. This file follows that path with the
+// same options (ipopt_library.hpp: SimTKIpoptSettings, add_simtk_ipopt_options) and Ipopt 3.11.9's
+// defaults, step for step (Ipopt/src/Algorithm: TNLPAdapter's fixed variables, OrigIpoptNLP's
+// bound relaxation 1e-8, GradientScaling, Default/WarmStartIterateInitializer,
+// LimMemQuasiNewtonUpdater (BFGS, scalar1, history 500), AdaptiveMuUpdate in its free mode with
+// the obj-constr-filter, QualityFunctionMuOracle (2-norm², golden section), PDSearchDirCalc,
+// BacktrackingLineSearch with FilterLSAcceptor, IpoptAlgorithm::AcceptTrialPoint's bound
+// multiplier correction, OptimalityErrorConvergenceCheck). The primal-dual systems are solved
+// exactly (Cholesky of W + Σ and of its Schur complement) where Ipopt factors the augmented
+// system with MUMPS and refines: the iterates agree to round-off.
+//
+// Where Ipopt would leave that path — a fixed or one-sided variable, a square problem, a
+// rejected first trial step (backtracking, second-order correction, restoration), the monotone
+// μ mode, a tiny step, a slack that needs Ipopt's safeguard, a system whose inertia would need
+// correcting — the result says so (Unsupported, with the reason) and the caller runs Ipopt.
+#include <Eigen/Dense>
+
+namespace cohort {
+
+/// SimTK::Optimizer's default constraintTolerance (Ipopt's constr_viol_tol and
+/// acceptable_constr_viol_tol), which neither StaticOptimization nor CMCTool changes.
+inline constexpr double kSimTKConstraintTolerance = 1e-4;
+
+/// What SimTK::InteriorPointOptimizer::optimize hands its Ipopt (OpenSim's optimizer for static
+/// optimization and CMC's fast target), and what that Ipopt does by default where Debian's does
+/// otherwise.
+struct SimTKIpoptSettings {
+  /// SimTK::Optimizer's convergence tolerance (tol and the dual-infeasibility and
+  /// complementarity tolerances, their acceptable_ twins alike)
+  double tolerance = 1e-4;
+  int max_iterations = 100;
+  /// nlp_scaling_max_gradient as the tool sets it (StaticOptimization 1, CMCTool 100)
+  double max_gradient = 100;
+  /// the largest |∂f/∂x_i| at the starting point over the variables that are not fixed: Ipopt's
+  /// gradient-based objective scaling df = min(1, max_gradient / it)
+  double start_gradient = 0;
+  /// from the second solve on: warm_start_init_point (the x and multipliers of the last solve)
+  bool warm_start = false;
+};
+
+/// min Σ q_i x_i² + l_i x_i  s.t.  b − A x = 0,  lower ≤ x ≤ upper: CMC's fast target in forces
+/// (q = 1/F², l the state tasks' gradient terms), as its Ipopt problem states it.
+struct SimTKIpoptQp {
+  Eigen::VectorXd q, l;
+  Eigen::MatrixXd A;
+  Eigen::VectorXd b;
+  Eigen::VectorXd lower, upper;
+};
+
+/// One solve as CMC hands it over: the problem, the settings and the start (CmcOptions's
+/// fast_target_record; tests compare the two solvers on them).
+struct SimTKIpoptQpCase {
+  SimTKIpoptQp problem;
+  SimTKIpoptSettings settings;
+  Eigen::VectorXd x, y, z_lower, z_upper;
+};
+
+struct SimTKIpoptQpResult {
+  enum class Status {
+    Solved,          ///< Ipopt's Solve_Succeeded
+    MaxIterations,   ///< Ipopt's Maximum_Iterations_Exceeded
+    Unsupported,     ///< Ipopt leaves the path followed here: run Ipopt itself
+    Failed,          ///< (Ipopt itself) any other return, or no Ipopt to open
+  };
+  Status status = Status::Unsupported;
+  int iterations = 0;
+  const char* why = "";  ///< for Unsupported: where Ipopt's path leaves this one
+  /// the branches taken (in process): trial steps shortened, second-order corrections taken,
+  /// iterations in the monotone μ mode
+  int backtracks = 0, second_order_corrections = 0, monotone_iterations = 0;
+};
+
+/// Ipopt's iterations on `p` under `s` (as add_simtk_ipopt_options sets them; s.start_gradient
+/// is not read: the scaling is computed here from x). In: x the starting point; with
+/// s.warm_start also the constraint multipliers y and the bound multipliers z_lower, z_upper of
+/// the previous solve, in Ipopt's C-interface convention. Out (Solved or MaxIterations): the
+/// final iterate and multipliers as IpoptSolve returns them. Unsupported leaves them unchanged.
+SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptSettings& s, Eigen::VectorXd& x,
+                                        Eigen::VectorXd& y, Eigen::VectorXd& z_lower, Eigen::VectorXd& z_upper);
+
+/// The same problem, start and settings by Ipopt itself (Debian's, opened with dlopen:
+/// ipopt_library.hpp; s.start_gradient computed here): what solve_simtk_ipopt_qp follows, and
+/// where it returns Unsupported. Solved for Solve_Succeeded and Solved_To_Acceptable_Level,
+/// MaxIterations, else Failed; iterations from Ipopt's intermediate callback. Takes
+/// ipopt_mutex() itself.
+SimTKIpoptQpResult solve_simtk_qp_by_ipopt(const SimTKIpoptQp& p, const SimTKIpoptSettings& s, Eigen::VectorXd& x,
+                                           Eigen::VectorXd& y, Eigen::VectorXd& z_lower, Eigen::VectorXd& z_upper);
+
+}  // namespace cohort

@@ -1,0 +1,106 @@
+// CMC's fast target by OpenSim's Ipopt: the in-process iterations (solvers/simtk_ipopt_qp.hpp)
+// against Debian's Ipopt 3.11.9 itself, on the problems the CMC runs of OpenSim's own setups
+// hand over (each window's forces, bounds, accelerations and warm start, recorded through
+// CmcOptions::fast_target_record), each solved by both from the same start.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <iostream>
+
+#include "pipeline/run_cmc.hpp"
+#include "pipeline/setup.hpp"
+#include "solvers/simtk_ipopt_qp.hpp"
+#include "tests/test_support.hpp"
+
+namespace cohort {
+namespace {
+
+namespace fs = std::filesystem;
+using Status = SimTKIpoptQpResult::Status;
+
+std::vector<SimTKIpoptQpCase> record(const fs::path& setup, const std::string& tag, double final_time,
+                                     const std::string& model = "") {
+  std::vector<SimTKIpoptQpCase> cases;
+  CmcOptions o;
+  o.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
+  o.fast_target_record = &cases;
+  RunToolOptions opt;
+  opt.out_dir = test::temp_dir(tag).string();
+  opt.opensim_ipopt = true;
+  if (!model.empty()) opt.model = model;
+  CmcRunSummary sum;
+  run_cmc_tool(SetupFile(setup.string()), opt, &o, &sum, final_time);
+  EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
+  return cases;
+}
+
+struct Tally {
+  int cases = 0, same_iterations = 0, fixed = 0, backtracks = 0, socs = 0, monotone = 0, unsupported = 0;
+  double worst_same = 0, worst = 0;  // max |x − x_Ipopt| / (1 + |x_Ipopt|∞)
+};
+
+void compare(const std::vector<SimTKIpoptQpCase>& cases, Tally& t) {
+  for (const SimTKIpoptQpCase& c : cases) {
+    Eigen::VectorXd x = c.x, y = c.y, zl = c.z_lower, zu = c.z_upper;
+    const SimTKIpoptQpResult ours = solve_simtk_ipopt_qp(c.problem, c.settings, x, y, zl, zu);
+    Eigen::VectorXd xi = c.x, yi = c.y, zli = c.z_lower, zui = c.z_upper;
+    const SimTKIpoptQpResult theirs = solve_simtk_qp_by_ipopt(c.problem, c.settings, xi, yi, zli, zui);
+    ++t.cases;
+    if ((c.problem.lower.array() == c.problem.upper.array()).any()) ++t.fixed;
+    if (ours.status == Status::Unsupported) {
+      ++t.unsupported;
+      std::cout << "  unsupported: " << ours.why << "\n";
+      continue;
+    }
+    EXPECT_EQ(ours.status, theirs.status);
+    t.backtracks += ours.backtracks;
+    t.socs += ours.second_order_corrections;
+    t.monotone += ours.monotone_iterations;
+    const double d = (x - xi).lpNorm<Eigen::Infinity>() / (1 + xi.lpNorm<Eigen::Infinity>());
+    t.worst = std::max(t.worst, d);
+    if (ours.iterations == theirs.iterations) {
+      ++t.same_iterations;
+      t.worst_same = std::max(t.worst_same, d);
+      // the multipliers too (scaled by the largest of Ipopt's)
+      const double dy = (y - yi).lpNorm<Eigen::Infinity>() / (1e-3 + yi.lpNorm<Eigen::Infinity>());
+      EXPECT_LT(dy, 1e-5);
+    } else {
+      std::cout << "  iterations " << ours.iterations << " vs Ipopt's " << theirs.iterations << ": x within " << d
+                << "\n";
+    }
+  }
+}
+
+// Every window of the arm26 and gait10dof18musc core tests (trimmed) and the start of the
+// gait10dof18musc walk, whose slack tendons fix some forces (xl = xu): the same status, the same
+// number of iterations in nearly every window (measured: all 76) and then the same iterate to
+// round-off (arm26 to 1e-9 relative; 3e-6 where the gait windows take 30–35 iterations). Where a
+// line-search test is decided by round-off (MUMPS's iterative refinement against an exact
+// Cholesky here; gait core 0.87 s: 25 iterations against 27), the two stop at different
+// iterates of the same tolerance.
+TEST(SimTKIpoptQp, FollowsIpoptOnTheFastTargetsOfOpenSimsSetups) {
+  REQUIRE_REFERENCE();
+  const fs::path ref = test::reference_dir();
+  Tally t;
+  compare(record(ref / "arm26_core_tests/cmc/arm26_Setup_CMC.xml", "qp_arm26", 0.65), t);
+  const int arm26 = t.cases;
+  EXPECT_EQ(t.same_iterations, arm26);  // arm26: every window
+  compare(record(ref / "gait10dof18musc_core_tests/cmc/gait10dof18musc_Setup_CMC.xml", "qp_gait_core", 0.75), t);
+  const fs::path walk = ref / "gait10dof18musc_walk";
+  compare(record(walk / "walk_Setup_CMC.xml", "qp_walk", 0.9, (walk / "subject01.osim").string()), t);
+  std::cout << "  " << t.cases << " fast targets (" << arm26 << " arm26), " << t.fixed << " with fixed forces; "
+            << t.unsupported << " left to Ipopt; the same iterations in " << t.same_iterations << ", x within "
+            << t.worst_same << " there, " << t.worst << " in all; " << t.backtracks << " shortened steps, " << t.socs
+            << " second-order corrections, " << t.monotone << " monotone-mode iterations\n";
+  EXPECT_EQ(t.unsupported, 0);
+  EXPECT_GE(t.same_iterations, t.cases * 95 / 100);
+  EXPECT_LT(t.worst_same, 1e-5);  // measured 3.1e-6: round-off over the gait windows' 30–35 iterations
+  EXPECT_LT(t.worst, 1e-3);
+  // the branches these problems take, beyond a full step in the free μ mode
+  EXPECT_GT(t.fixed, 0);
+  EXPECT_GT(t.backtracks, 0);
+  EXPECT_GT(t.monotone, 0);
+}
+
+}  // namespace
+}  // namespace cohort
