@@ -2,9 +2,9 @@
 // arm26 (Thelen), gait10dof18musc core (Millard, elastic tendons; 0.3 s of motion), the
 // gait2354 walk tutorial (Thelen, 0.4 s) and the gait10dof18musc walk tutorial (Millard, 1.3 s)
 // — the solve inside the tool and the whole process `cohort run-tool` (reading the model, the
-// kinematics, filtering, CMC, writing the five files), by the default fast target (each window's
-// exact optimum) and with `--opensim-ipopt` (OpenSim's Ipopt and settings, warm started window
-// to window; at most 3 repeats). The gait2354 walk is staged in a
+// kinematics, filtering, CMC, writing the five files), by the default fast target (OpenSim's
+// Ipopt and settings, warm started window to window, its iterations in process) and with
+// `--exact-optimum` (each window's exact optimum; at most 3 repeats). The gait2354 walk is staged in a
 // temporary folder as ../shared/reference/opensim46/README.md says. Prints a Markdown section
 // for BENCHMARKS.md.
 //   cmc_bench COHORT_BINARY [REPEATS]
@@ -81,10 +81,10 @@ int main(int argc, char** argv) {
        (W / "subject01.osim").string()},
   };
   std::printf("| case | CMC inside the tool | whole process `cohort run-tool` (wall; CPU) | OpenSim 4.6 here | speed-up (process wall) "
-              "| `--opensim-ipopt` (process wall) | its speed-up |\n");
+              "| `--exact-optimum` (process wall) | its speed-up |\n");
   std::printf("|---|---|---|---|---|---|---|\n");
   for (const auto& c : cases) {
-    std::vector<double> inside, process, cpu, ipopt;
+    std::vector<double> inside, process, cpu, exact;
     auto cmd_for = [&](const char* flag) {
       return bin + " run-tool " + c.setup + (c.model.empty() ? "" : " --model " + c.model) + " --out " + out.string() +
              flag + " > /dev/null 2>&1";
@@ -101,21 +101,21 @@ int main(int argc, char** argv) {
       process.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       cpu.push_back(children_cpu_s() - c0);
       if (r < 3) {
-        const std::string cmd_ipopt = cmd_for(" --opensim-ipopt");
+        const std::string cmd_exact = cmd_for(" --exact-optimum");
         const auto t1 = std::chrono::steady_clock::now();
-        if (std::system(cmd_ipopt.c_str()) != 0) std::fprintf(stderr, "failed: %s\n", cmd_ipopt.c_str());
-        ipopt.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());
+        if (std::system(cmd_exact.c_str()) != 0) std::fprintf(stderr, "failed: %s\n", cmd_exact.c_str());
+        exact.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());
       }
     }
-    const double in_s = median(inside), proc_s = median(process), ipopt_s = median(ipopt);
+    const double in_s = median(inside), proc_s = median(process), exact_s = median(exact);
     char os[64] = "–", sp[64] = "–", spi[64] = "–";
     if (c.opensim_process_s > 0) {
       std::snprintf(os, sizeof os, "%.1f s", c.opensim_process_s);
       std::snprintf(sp, sizeof sp, "%.1f×", c.opensim_process_s / proc_s);
-      std::snprintf(spi, sizeof spi, "%.1f×", c.opensim_process_s / ipopt_s);
+      std::snprintf(spi, sizeof spi, "%.1f×", c.opensim_process_s / exact_s);
     }
     std::printf("| %s | %.3f s | %.3f s; %.3f s | %s | %s | %.2f s | %s |\n", c.label, in_s, proc_s, median(cpu), os, sp,
-                ipopt_s, spi);
+                exact_s, spi);
   }
   return 0;
 }

@@ -773,6 +773,8 @@ TrialOutcome run_trial(const Shared& sh, const TrialSpec& spec, const Model& mod
       CmcOptions co;
       co.stop_on_infeasible = P.boolean("cmc", "stop_on_infeasible");
       co.time_budget_s = P.number("cmc", "time_budget_s");
+      co.fast_solver = P.string("cmc", "fast_target_solver") == "exact" ? CmcOptions::FastSolver::ExactQP
+                                                                       : CmcOptions::FastSolver::OpenSimIpopt;
       CmcRunSummary summary;
       const RunToolReport rep = run_cmc_tool(SetupFile(setup), RunToolOptions{}, &co, &summary);
       for (const auto& w : rep.warnings) warn(w);

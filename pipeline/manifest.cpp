@@ -381,6 +381,9 @@ class ManifestLoader {
       }
       if (!(ps.number("cmc", "closed_loop_frequency_rad_s") > 0) || !(ps.number("cmc", "time_budget_s") > 0))
         problems_.push_back(path_ + ": parameters.cmc.closed_loop_frequency_rad_s, time_budget_s: must be positive");
+      if (const std::string f = ps.string("cmc", "fast_target_solver"); f != "opensim_ipopt" && f != "exact")
+        problems_.push_back(path_ + ": parameters.cmc.fast_target_solver: expected \"opensim_ipopt\" or \"exact\", got \"" +
+                            f + "\"");
       if (!(ps.number("cmc", "time_window_s") >= 0))
         problems_.push_back(path_ + ": parameters.cmc.time_window_s: must be positive, or 0 for the muscles' activation time");
       if (!(ps.number("so", "reserve_share_target") > 0 && ps.number("so", "reserve_share_target") < 1))

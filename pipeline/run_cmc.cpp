@@ -212,7 +212,8 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
   rep.tool = setup.tool();
   CmcSetup s = read_cmc_setup(setup, overrides ? *overrides : CmcOptions{});
   if (final_time < s.final_time) s.final_time = final_time;
-  if (opt.opensim_ipopt) s.options.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
+  if (opt.exact_optimum) s.options.fast_solver = CmcOptions::FastSolver::ExactQP;
+  else if (opt.opensim_ipopt) s.options.fast_solver = CmcOptions::FastSolver::OpenSimIpopt;
   ToolContext ctx(setup, opt, rep);
   const Model model = ctx.load_model(s.model_file, s.force_set_files, s.replace_force_set);
   const int nq = model.nq();
@@ -398,6 +399,8 @@ RunToolReport run_cmc_tool(const SetupFile& setup, const RunToolOptions& opt, co
     summary->message = R.message;
     summary->failures = R.failures;
     summary->windows = R.windows;
+    summary->fast_target_in_process = R.fast_target_in_process;
+    summary->fast_target_by_ipopt = R.fast_target_by_ipopt;
     summary->integrator_steps = R.integrator_steps;
     summary->solve_seconds = R.seconds;
     summary->states_file = states_path;

@@ -24,6 +24,8 @@ struct CmcRunSummary {
   std::string message;
   std::vector<CmcFailure> failures;
   int windows = 0;
+  /// fast targets by OpenSim's Ipopt: in process, and by Ipopt itself (CmcResult's)
+  int fast_target_in_process = 0, fast_target_by_ipopt = 0;
   long integrator_steps = 0;
   double solve_seconds = 0;
   std::string states_file;

@@ -14,10 +14,12 @@ struct RunToolOptions {
   std::ostream* log = nullptr;  ///< progress and warnings (nullptr: silent)
   /// `--opensim-ipopt`: OpenSim's own Ipopt problem and settings (SimTK::InteriorPointOptimizer's,
   /// solvers/ipopt_library.hpp) in AnalyzeTool's static optimization (each frame;
-  /// SoSolve::OpenSimIpopt, instead of the central path at the setup's convergence criterion) and
-  /// in CMCTool's fast target (each window, warm started from the last; FastSolver::OpenSimIpopt,
-  /// instead of the exact optimum)
+  /// SoSolve::OpenSimIpopt, instead of the central path at the setup's convergence criterion).
+  /// CMCTool's fast target takes them by default (FastSolver::OpenSimIpopt, in process).
   bool opensim_ipopt = false;
+  /// `--exact-optimum`: CMCTool's fast target solved to its exact optimum each window (the dense
+  /// QP, FastSolver::ExactQP) instead of where OpenSim's Ipopt stops
+  bool exact_optimum = false;
 };
 
 /// What a run produced.

@@ -115,14 +115,15 @@ struct CmcOptions {
   double time_window = 0.01;
   /// Desired accelerations as equality constraints (true, default) or weighted objective terms.
   bool use_fast_target = true;
-  /// How the fast target is solved: exactly (the dense QP of static_optimization.hpp; default,
-  /// fast), or as OpenSim does (Ipopt with L-BFGS to `optimizer_tolerance`, warm started from
-  /// the previous window's forces and multipliers, with the defaults of the Ipopt Simbody
-  /// bundles, solvers/ipopt_library.hpp: OpenSim's results carry that loose optimum, which can
-  /// stay below the optimum for several windows and catch up at once; 5–15× slower). A window
-  /// where Ipopt fails (or a process without Ipopt) takes the exact QP.
+  /// How the fast target is solved: as OpenSim does (default: Ipopt with L-BFGS to
+  /// `optimizer_tolerance`, warm started from the previous window's forces and multipliers, with
+  /// the defaults of the Ipopt Simbody bundles, solvers/ipopt_library.hpp; its iterations run in
+  /// process, solvers/simtk_ipopt_qp.hpp. OpenSim's results carry that loose optimum, which can
+  /// stay below the optimum for several windows and catch up at once), or exactly (the dense QP
+  /// of static_optimization.hpp). A window where Ipopt fails (or a process without Ipopt where
+  /// Ipopt itself is needed) takes the exact QP.
   enum class FastSolver { OpenSimIpopt, ExactQP };
-  FastSolver fast_solver = FastSolver::ExactQP;
+  FastSolver fast_solver = FastSolver::OpenSimIpopt;
   /// Tests and diagnostics: with FastSolver::OpenSimIpopt every window's fast target as handed
   /// to Ipopt (problem, settings, start) is appended here.
   std::vector<SimTKIpoptQpCase>* fast_target_record = nullptr;

@@ -21,7 +21,6 @@ constexpr double kEps = std::numeric_limits<double>::epsilon();
 // header names)
 constexpr double kBoundRelaxFactor = 1e-8;      // bound_relax_factor
 constexpr double kInfinity = 1e19;              // nlp_lower/upper_bound_inf
-constexpr double kScalingMinValue = 1e-8;       // nlp_scaling_min_value
 constexpr double kBoundPush = 1e-2, kBoundFrac = 1e-2;  // bound_push, bound_frac (cold start)
 constexpr double kBoundMultInit = 1;            // bound_mult_init_val
 constexpr double kConstrMultInitMax = 1e3;      // constr_mult_init_max
@@ -65,8 +64,7 @@ double frac_to_bound(const VectorXd& v, const VectorXd& delta, double tau) {
 
 // DefaultIterateInitializer::push_variables for variables with two finite bounds
 VectorXd push_variables(const VectorXd& x0, const VectorXd& lo, const VectorXd& hi, double push, double frac) {
-  VectorXd x = x0.cwiseMax(lo).cwiseMin(hi);  // the first pass with push = frac = 0
-  const double tiny = 100.0 * std::numeric_limits<double>::min();
+  VectorXd x = x0;  const double tiny = 100.0 * std::numeric_limits<double>::min();
   for (Eigen::Index i = 0; i < x.size(); ++i) {
     const double q = frac * (hi[i] - lo[i]) - tiny;
     const double pl = 1. / std::max(1. / (push * std::max(std::abs(lo[i]), 1.)), 1. / q);
@@ -214,16 +212,24 @@ struct Ipopt311 {
     return sg * avrg;
   }
 
-  void rebuild_hessian() {
+  // B: the BFGS updates by the pairs in order from B0 = σ I (the matrix of Ipopt's compact form
+  // σ I + V Vᵀ − U Uᵀ; built this way it follows Ipopt's iterates closest). Only its lower
+  // triangle is kept (LLT reads no more).
+  bool rebuild_hessian() {
     B = sigma * MatrixXd::Identity(n, n);
+    VectorXd Bs(n);
     for (std::size_t k = 0; k < S.size(); ++k) {
-      const VectorXd Bs = B * S[k];
-      B += Y[k] * Y[k].transpose() / Y[k].dot(S[k]) - Bs * Bs.transpose() / S[k].dot(Bs);
+      Bs.noalias() = B.selfadjointView<Eigen::Lower>() * S[k];
+      const double ys = Y[k].dot(S[k]), sBs = S[k].dot(Bs);
+      B.selfadjointView<Eigen::Lower>().rankUpdate(Y[k], 1. / ys);
+      B.selfadjointView<Eigen::Lower>().rankUpdate(Bs, -1. / sBs);
     }
+    return true;
   }
 
-  // LimMemQuasiNewtonUpdater::UpdateHessian (BFGS, scalar1 initialization)
-  void update_hessian(const VectorXd& gf) {
+  // LimMemQuasiNewtonUpdater::UpdateHessian (BFGS, scalar1 initialization); false where its
+  // Cholesky factorization fails (Ipopt then skips the update with its history already grown)
+  bool update_hessian(const VectorXd& gf) {
     if (!have_last || lm_skipped >= kLmMaxSkipping) {
       have_last = true;
       last_x = x;
@@ -232,8 +238,7 @@ struct Ipopt311 {
       Y.clear();
       lm_skipped = 0;
       sigma = kLmInitVal;
-      rebuild_hessian();
-      return;
+      return rebuild_hessian();
     }
     const VectorXd s = x - last_x;
     // the constraints are linear: J^T y_k − J_{k−1}^T y_k is exactly 0
@@ -247,20 +252,21 @@ struct Ipopt311 {
         Y.push_back(yv);
         sigma = sTy / std::pow(s.norm(), 2);
         if (sigma < kLmInitMin || sigma > kLmInitMax) sigma = std::max(std::min(kLmInitMax, sigma), kLmInitMin);
-        rebuild_hessian();
+        if (!rebuild_hessian()) return false;
         lm_skipped = 0;
       }
     }
     if (skip) ++lm_skipped;
     last_x = x;
     last_gf = gf;
+    return true;
   }
 
   // the primal-dual system's factorization at the current iterate: W + Σ and its Schur complement
   Eigen::LLT<MatrixXd> M_llt, S_llt;
   MatrixXd MinvJt;
   bool factor(const VectorXd& sl, const VectorXd& su) {
-    MatrixXd M = B;
+    MatrixXd M = B;  // its lower triangle
     M.diagonal() += zl.cwiseQuotient(sl) + zu.cwiseQuotient(su);
     M_llt.compute(M);
     if (M_llt.info() != Eigen::Success) return false;
@@ -339,7 +345,8 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
       x_io[i] = p.lower[i];
       if (zl_io.size() != n) zl_io.resize(n);
       if (zu_io.size() != n) zu_io.resize(n);
-      zl_io[i] = zu_io[i] = 0.;
+      zl_io[i] = -kInfinity;  // 3.2's TNLPAdapter::FinalizeSolution (3.11: 0)
+      zu_io[i] = kInfinity;
     }
     for (int k = 0; k < nf; ++k) {
       x_io[free_vars[k]] = xf[k];
@@ -359,12 +366,11 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   {
     const double gmax = (2. * p.q.cwiseProduct(x_io) + p.l).lpNorm<Eigen::Infinity>();
     I.df = gmax > s.max_gradient ? s.max_gradient / gmax : 1.;
-    I.df = std::max(I.df, kScalingMinValue);
     I.dc = VectorXd::Ones(m);
     VectorXd rowmax(m);
     for (int i = 0; i < m; ++i) rowmax[i] = std::max(std::numeric_limits<double>::min(), p.A.row(i).lpNorm<Eigen::Infinity>());
     if (rowmax.maxCoeff() > s.max_gradient)
-      for (int i = 0; i < m; ++i) I.dc[i] = std::max(std::min(s.max_gradient / rowmax[i], 1.), kScalingMinValue);
+      for (int i = 0; i < m; ++i) I.dc[i] = rowmax[i] > s.max_gradient ? s.max_gradient / rowmax[i] : 1.;
   }
   I.J = -(I.dc.asDiagonal() * p.A);
   I.JJt.compute(I.J * I.J.transpose());
@@ -410,19 +416,19 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
       const double constr_viol = (p.b - p.A * I.x).lpNorm<Eigen::Infinity>();
       const double compl_inf = std::max(sl.cwiseProduct(I.zl).lpNorm<Eigen::Infinity>(),
                                         su.cwiseProduct(I.zu).lpNorm<Eigen::Infinity>()) / I.df;
+      if (iter >= s.max_iterations) {
+        R.status = Status::MaxIterations;
+        break;
+      }
       if (err <= s.tolerance && dual_inf <= s.tolerance && constr_viol <= kSimTKConstraintTolerance &&
           compl_inf <= s.tolerance) {
         R.status = Status::Solved;
         break;
       }
       if (I.x.lpNorm<Eigen::Infinity>() > kDivergingTol) return unsupported("diverging iterates");
-      if (iter >= s.max_iterations) {
-        R.status = Status::MaxIterations;
-        break;
-      }
     }
 
-    I.update_hessian(gf);
+    if (!I.update_hessian(gf)) return unsupported("a failed L-BFGS update");
 
     // AdaptiveMuUpdate::UpdateBarrierParameter: the free mode (the quality function oracle) while
     // the iterates make progress against the filter of (f, θ), else the fixed (monotone) mode
@@ -488,7 +494,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     I.solve(sl, su, -gl, -cv, rzl, rzu, dx, dy, dzl, dzu);
 
     // BacktrackingLineSearch::FindAcceptableTrialPoint with FilterLSAcceptor
-    if ((dx.cwiseAbs().array() / (I.x.cwiseAbs().array() + 1.)).maxCoeff() <= kTinyStepTol && theta <= 1e-4)
+    if ((dx.cwiseAbs().array() / (I.x.cwiseAbs().array() + 1.)).maxCoeff() <= kTinyStepTol)
       return unsupported("a tiny step");
     if (I.watchdog_shortened_iter >= kWatchdogShortenedIterTrigger) return unsupported("the watchdog");
     const VectorXd grad_barr = gf - mu * sl.cwiseInverse() + mu * su.cwiseInverse();

@@ -2,26 +2,34 @@
 // The iterations of OpenSim's Ipopt on CMC's fast target, in process and dense.
 //
 // OpenSim's CMC results carry the point where its Ipopt stops in every window, not the
-// optimum (computed_muscle_control.cpp, ActuatorForceTargetFast). Running Debian's Ipopt 3.11.9
-// for that costs about 1 ms per iteration on an 8-force problem: MUMPS 5.5 sizes a save file
-// at every solve, Ipopt 3.11 times each step with getrusage, and each L-BFGS column is its own
-// MUMPS call. The fast target is a quadratic program,
+// optimum (computed_muscle_control.cpp, ActuatorForceTargetFast). OpenSim runs the Ipopt that
+// Simbody bundles (SimTKmath/Optimizers/src/IpOpt, an Ipopt 3.2 with a dense LAPACK solver).
+// Debian's Ipopt 3.11.9 takes about 1 ms per iteration on an 8-force problem: MUMPS 5.5 sizes a
+// save file at every solve, Ipopt 3.11 times each step with getrusage, and each L-BFGS column
+// is its own MUMPS call. The fast target is a quadratic program,
 //     min Σ q_i x_i² + l_i x_i   s.t.   b − A x = 0,   lo ≤ x ≤ hi   (every bound finite),
-// and on it Ipopt takes one path through its algorithm. This file follows that path with the
-// same options (ipopt_library.hpp: SimTKIpoptSettings, add_simtk_ipopt_options) and Ipopt 3.11.9's
-// defaults, step for step (Ipopt/src/Algorithm: TNLPAdapter's fixed variables, OrigIpoptNLP's
-// bound relaxation 1e-8, GradientScaling, Default/WarmStartIterateInitializer,
-// LimMemQuasiNewtonUpdater (BFGS, scalar1, history 500), AdaptiveMuUpdate in its free mode with
-// the obj-constr-filter, QualityFunctionMuOracle (2-norm², golden section), PDSearchDirCalc,
-// BacktrackingLineSearch with FilterLSAcceptor, IpoptAlgorithm::AcceptTrialPoint's bound
-// multiplier correction, OptimalityErrorConvergenceCheck). The primal-dual systems are solved
-// exactly (Cholesky of W + Σ and of its Schur complement) where Ipopt factors the augmented
-// system with MUMPS and refines: the iterates agree to round-off.
+// on which Ipopt takes one path through its algorithm. This file follows that path with the
+// options SimTK's InteriorPointOptimizer and CMCTool set (SimTKIpoptSettings) and the bundled
+// Ipopt's defaults, step for step: TNLPAdapter's fixed variables, OrigIpoptNLP's bound
+// relaxation 1e-8, GradientScaling, Default/WarmStartIterateInitializer, recalc_y,
+// LimMemQuasiNewtonUpdater (BFGS, scalar1, history 500), AdaptiveMuUpdate with the
+// obj-constr-filter (free and monotone modes), QualityFunctionMuOracle (2-norm², golden
+// section), BacktrackingLineSearch with FilterLSAcceptor (backtracking, second-order
+// corrections), IpoptAlgorithm::AcceptTrialPoint's bound multiplier correction,
+// OptimalityErrorConvergenceCheck. The primal-dual systems are solved exactly (Cholesky of
+// W + Σ and of its Schur complement), where the bundled Ipopt uses LAPACK's LU and Debian's
+// MUMPS, each with iterative refinement: the iterates agree to round-off.
 //
-// Where Ipopt would leave that path — a fixed or one-sided variable, a square problem, a
-// rejected first trial step (backtracking, second-order correction, restoration), the monotone
-// μ mode, a tiny step, a slack that needs Ipopt's safeguard, a system whose inertia would need
-// correcting — the result says so (Unsupported, with the reason) and the caller runs Ipopt.
+// On this path the bundled Ipopt and Debian's 3.11.9 differ only where noted here: a fixed
+// variable's bound multipliers are returned as ∓1e19 (3.11.9: 0; CMC warm starts the next
+// window from them, so a force fixed in one window starts the next with z_U = 1e6), the
+// iteration limit is tested before convergence, a tiny step needs no feasibility, x is not
+// clipped into its bounds before the push, the gradient scaling has no 1e-8 floor.
+//
+// Where Ipopt would leave that path — a one-sided or free variable, a square problem or one
+// with too few free variables, the restoration phase, the watchdog, a tiny step, a slack that
+// needs Ipopt's safeguard, a system whose inertia would need correcting — the result says so
+// (Unsupported, with the reason) and the caller runs Debian's Ipopt itself.
 #include <Eigen/Dense>
 
 namespace cohort {

@@ -195,7 +195,9 @@ fs::path walk_trial(const fs::path& dir, const std::string& force_set, const std
     << "stages = [\"ik\", \"id\", \"so\", \"cmc\"]\n"
     << "[parameters.ik]\ntask_set = \"" << (R / "IK/walk_Setup_IK.xml").string() << "\"\n"
     << "[parameters.so]\nforce_set = \"" << force_set << "\"\n"
-    << "[parameters.cmc]\ntask_set = \"" << cmc_tasks << "\"\n"
+    // the settings compared at each window's exact optimum: OpenSim's Ipopt's stopping points
+    // follow the problem's scaling, which the reserves' sizes are part of
+    << "[parameters.cmc]\ntask_set = \"" << cmc_tasks << "\"\nfast_target_solver = \"exact\"\n"
     << "[[subject]]\nid = \"S\"\nmass_kg = 72.6\n"
     << "[[trial]]\nsubject = \"S\"\nid = \"walk\"\nmarkers = \"" << (R / "subject01_walk.trc").string()
     << "\"\nexternal_loads = \"" << (R / "subject01_walk_grf.xml").string() << "\"\ntime = [0.7, 1.1]\n";
@@ -318,7 +320,13 @@ TEST(AutomaticSettingsReference, Arm26CmcWithDerivedTasksAndAutomaticReserves) {
     fs::create_directories(where);
     doc.save_file((where / "setup.xml").c_str());
     CmcRunSummary summary;
-    run_cmc_tool(SetupFile((where / "setup.xml").string()), RunToolOptions{}, nullptr, &summary);
+    // at the exact optimum: the standard carries its Ipopt's stopping points, which follow the
+    // problem's scaling (the reserves' optimal forces among it), and so compare the hand-made
+    // setup's Ipopt path, not the settings (by default, OpenSim's Ipopt, the hand-made setup is
+    // within 0.0059 of the standard and the automatic one 0.0112)
+    RunToolOptions exact;
+    exact.exact_optimum = true;
+    run_cmc_tool(SetupFile((where / "setup.xml").string()), exact, nullptr, &summary);
     EXPECT_EQ(summary.status, CmcResult::Status::Success) << summary.message;
     return read_sto(summary.states_file);
   };
@@ -340,11 +348,11 @@ TEST(AutomaticSettingsReference, Arm26CmcWithDerivedTasksAndAutomaticReserves) {
   std::cout << "arm26 CMC, derived tasks and automatic reserves: worst state RMS vs OpenSim's standard " << w1 << " (" << l1
             << "); the hand-made setup " << w2 << " (" << l2 << "); automatic vs hand-made " << w3 << " (" << l3 << ")\n";
   EXPECT_GE(vs_std.size(), 16u);
-  // OpenSim's testCMCArm26 tolerance is 0.01; cohort's hand-made run misses it on BICshort's
-  // activation (0.0121, issue 6). The automatic settings must do no worse than the hand-made ones.
+  // OpenSim's testCMCArm26 tolerance is 0.01; at the exact optimum the hand-made run misses it on
+  // BICshort's activation (0.0114: the standard's stopping point, CmcReference). The automatic
+  // settings must do no worse than the hand-made ones.
   EXPECT_LT(w1, 1.02 * w2);
-  // automatic against hand-made: measured 0.0102, the elbow speed at 0.46-0.50 s, where the
-  // standard has its BICshort jump and the two task sets part most
+  // automatic against hand-made: measured 0.0046 (BIClong's activation)
   EXPECT_LT(w3, 0.015);
 }
 

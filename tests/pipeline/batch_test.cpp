@@ -387,7 +387,7 @@ TEST(Manifest, PatternTrialsAndTheParameterHash) {
   // values out of their range are named with their key, all at once
   std::ofstream(dir / "manifest3.toml") << base
                                         << "[parameters.so]\nconvergence_criterion = -1e-4\nactivation_exponent = 0.5\n"
-                                           "[parameters.cmc]\ntime_window_s = -0.01\n";
+                                           "[parameters.cmc]\ntime_window_s = -0.01\nfast_target_solver = \"ipopt\"\n";
   try {
     load_manifest((dir / "manifest3.toml").string());
     FAIL() << "no error";
@@ -396,7 +396,10 @@ TEST(Manifest, PatternTrialsAndTheParameterHash) {
     EXPECT_NE(w.find("parameters.so.convergence_criterion: must be >= 0 (0: the exact optimum)"), std::string::npos) << w;
     EXPECT_NE(w.find("parameters.so.activation_exponent: must be at least 1"), std::string::npos) << w;
     EXPECT_NE(w.find("parameters.cmc.time_window_s: must be positive"), std::string::npos) << w;
-    EXPECT_EQ(e.problems().size(), 3u);
+    EXPECT_NE(w.find("parameters.cmc.fast_target_solver: expected \"opensim_ipopt\" or \"exact\", got \"ipopt\""),
+              std::string::npos)
+        << w;
+    EXPECT_EQ(e.problems().size(), 4u);
   }
 }
 

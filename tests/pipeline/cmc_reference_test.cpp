@@ -58,12 +58,14 @@ struct CmcCase {
   std::vector<test::ColumnRms> rms;
 };
 
-CmcCase run_case(const std::string& setup_file, const std::string& tag, bool opensim_ipopt = false) {
+// `cohort run-tool` on an arm26 setup: by default (OpenSim's Ipopt on the fast target), or with
+// `--exact-optimum`
+CmcCase run_case(const std::string& setup_file, const std::string& tag, bool exact_optimum = false) {
   const fs::path dir = test::reference_dir() / "arm26_core_tests" / "cmc";
   const fs::path out = test::temp_dir(tag);
   RunToolOptions opt;
   opt.out_dir = out.string();
-  opt.opensim_ipopt = opensim_ipopt;
+  opt.exact_optimum = exact_optimum;
   CmcCase c;
   run_cmc_tool(SetupFile((dir / setup_file).string()), opt, nullptr, &c.summary);
   const Table result = read_sto(c.summary.states_file);
@@ -76,13 +78,16 @@ CmcCase run_case(const std::string& setup_file, const std::string& tag, bool ope
   return c;
 }
 
-// testCMCArm26_Thelen: rms_tols 0.01 on every state, with OpenSim's own optimizer (`run-tool
-// --opensim-ipopt`: Ipopt, L-BFGS, tolerance 1e-4, each window warm started from the last, with
-// the defaults of the Ipopt that Simbody bundles, solvers/ipopt_library.hpp). OpenSim 4.6 here:
-// worst 0.0053; cohort 0.0059 (elbow speed), BICshort 0.0031.
-TEST(CmcReference, Arm26StatesWithinOpenSimToleranceWithOpenSimIpopt) {
+// testCMCArm26_Thelen: rms_tols 0.01 on every state, by the default `run-tool`: OpenSim's own
+// optimizer on the fast target (Ipopt, L-BFGS, tolerance 1e-4, each window warm started from the
+// last, with the defaults of the Ipopt that Simbody bundles, solvers/ipopt_library.hpp; its
+// iterations in process, solvers/simtk_ipopt_qp.hpp). OpenSim 4.6 here: worst 0.0053; cohort
+// 0.0059 (elbow speed), BICshort 0.0031.
+TEST(CmcReference, Arm26StatesWithinOpenSimTolerance) {
   REQUIRE_REFERENCE();
-  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26_ipopt", true);
+  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26_ipopt");
+  // every window's fast target by the in-process iterations
+  EXPECT_EQ(c.summary.fast_target_in_process, c.summary.windows + 2);  // and computeInitialStates' two
   EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
   EXPECT_TRUE(c.summary.failures.empty());
   ASSERT_EQ(c.rms.size(), 16u);  // 2 coordinates, 2 speeds, 6 × (activation, fiber length)
@@ -92,7 +97,7 @@ TEST(CmcReference, Arm26StatesWithinOpenSimToleranceWithOpenSimIpopt) {
   }
 }
 
-// The same setup by the default solver, the exact optimum of each window's problem: within 0.01
+// The same setup with `--exact-optimum`, the exact optimum of each window's problem: within 0.01
 // on every state but BICshort's activation (measured 0.0114). The standard (2014) has a jump of
 // BICshort from 0.052 to 0.088 within 10 ms at 0.53 s, where BIClong flattens: before it, its
 // BICshort is its warm-started Ipopt's stopping point below the optimum of the problem it poses,
@@ -100,7 +105,7 @@ TEST(CmcReference, Arm26StatesWithinOpenSimToleranceWithOpenSimIpopt) {
 // figure so that any regression shows.
 TEST(CmcReference, Arm26StatesExactOptimum) {
   REQUIRE_REFERENCE();
-  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26");
+  const CmcCase c = run_case("arm26_Setup_CMC.xml", "cmc_arm26", true);
   EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
   EXPECT_TRUE(c.summary.failures.empty());
   ASSERT_EQ(c.rms.size(), 16u);
@@ -137,6 +142,7 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
   // activations at each window's end (rounded to 10 ms): cohort's and the standard's, per label
   std::map<std::string, std::map<double, double>> ours, theirs;
   CmcOptions o;
+  o.fast_solver = CmcOptions::FastSolver::ExactQP;  // first the optimum, OpenSim's Ipopt below
   o.window_hooks.start = [&](double t, Eigen::VectorXd& y, const CmcResult& so_far) {
     if (!relabelled) {
       Table labels;
@@ -233,9 +239,9 @@ TEST(CmcReference, Arm26WindowByWindowAgainstStandard) {
 // testCMCEMGDrivenArm_Thelen, by both solvers of the fast target
 TEST(CmcReference, Arm26EmgDrivenWithinOpenSimTolerance) {
   REQUIRE_REFERENCE();
-  for (const bool opensim_ipopt : {false, true}) {
-    SCOPED_TRACE(opensim_ipopt ? "OpenSim's Ipopt" : "exact optimum");
-    const CmcCase c = run_case("arm26_Setup_ComputedMuscleControl_EMG.xml", "cmc_arm26_emg", opensim_ipopt);
+  for (const bool exact : {false, true}) {
+    SCOPED_TRACE(exact ? "exact optimum" : "OpenSim's Ipopt");
+    const CmcCase c = run_case("arm26_Setup_ComputedMuscleControl_EMG.xml", "cmc_arm26_emg", exact);
     EXPECT_EQ(c.summary.status, CmcResult::Status::Success) << c.summary.message;
     ASSERT_EQ(c.rms.size(), 16u);
     // its rms_tols in 4.x state order: speeds 0.05, the activations of TRIlong 0.10, TRIlat/TRImed
@@ -423,11 +429,11 @@ std::vector<ColumnMax> compare_at_standard_times(const Table& result, const Tabl
 TEST(CmcReference, Gait10dof18muscStatesWithinOpenSimTolerance) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "gait10dof18musc_core_tests" / "cmc";
-  for (const bool opensim_ipopt : {false, true}) {
-    SCOPED_TRACE(opensim_ipopt ? "OpenSim's Ipopt" : "exact optimum");
+  for (const bool exact : {false, true}) {
+    SCOPED_TRACE(exact ? "exact optimum" : "OpenSim's Ipopt");
     RunToolOptions opt;
     opt.out_dir = test::temp_dir("cmc_gait10dof18musc").string();
-    opt.opensim_ipopt = opensim_ipopt;
+    opt.exact_optimum = exact;
     CmcRunSummary sum;
     run_cmc_tool(SetupFile((dir / "gait10dof18musc_Setup_CMC.xml").string()), opt, nullptr, &sum);
     EXPECT_EQ(sum.status, CmcResult::Status::Success) << sum.message;
@@ -508,7 +514,8 @@ TEST(CmcReference, Gait10dof18muscWalkAgainstOpenSim46) {
   // tib_ant_r and soleus_r co-contracted from 0.73 s (activation RMS 0.24 and 0.13); then every
   // activation was within OpenSim's 0.1 (worst 0.072, gastroc_l). With the muscles equilibrated
   // at the default pose as OpenSim does (glut_max_l no longer starts at its minimum fiber
-  // length, see the whole walk below) the worst is 0.0067 (tib_ant_l), coordinates 0.009°.
+  // length, see the whole walk below) the worst is 0.0067 (tib_ant_l), coordinates 0.009°, by
+  // the exact optimum; by default (OpenSim's Ipopt) 0.0064 (tib_ant_r), coordinates 0.005°.
   check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto", {});
 }
 
@@ -539,40 +546,60 @@ double value_at_or_before(const Table& t, const std::string& label, double time)
 // the predictor's accuracy at 1e-7 by 0.24 (bench/cmc_sensitivity_bench.cpp), while window by
 // window, from OpenSim's states, the controls agree within 0.002 in the median window (the
 // test below). So they are held at their measured figures so that a regression shows, and the
-// gap is reported. Coordinates: worst 0.24° (ankle_angle_r).
+// gap is reported. Coordinates: worst 0.24° (ankle_angle_r). Those figures are the exact
+// optimum's (`--exact-optimum`, which check (2) is about: its force on the bound). By default
+// (OpenSim's Ipopt) the run parts from OpenSim's in the same place (0.9–1.0 s, the right
+// ankle's swing) and the same two activations end above 0.1 (tib_ant_l 0.184, tib_ant_r 0.108;
+// all others <= 0.088), coordinates within 0.20°. (Following Debian's Ipopt 3.11.9 instead of
+// the Ipopt Simbody bundles — chiefly a fixed force's multipliers returned as 0 instead of
+// ∓1e19 — six ended above 0.1, tib_ant_l 0.212 the worst.)
 TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
   const fs::path std46 = test::reference46_dir() / "gait10dof18musc_walk" / "cmc";
   if (!fs::exists(std46 / "walk_subject_states.sto")) GTEST_SKIP() << "needs " << std46;
-  RunToolOptions opt;
-  opt.out_dir = test::temp_dir("cmc_gait10dof18musc_whole_walk").string();
-  opt.model = (dir / "subject01.osim").string();
-  CmcRunSummary sum;
-  run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, nullptr, &sum);
-  EXPECT_TRUE(sum.failures.empty());
-  EXPECT_EQ(sum.windows, 126);  // 0.63 s to the last window's start, 1.89 s (final time - T)
-  const Table states = read_sto(sum.states_file), std_states = read_sto((std46 / "walk_subject_states.sto").string());
-  // (1) the slack glut_max_l's starting fiber length
-  const std::string lce = "/forceset/glut_max_l/fiber_length";
-  const double lce_std = value_at_or_before(std_states, lce, 0.63);
-  EXPECT_NEAR(lce_std, 0.07521, 1e-5);
-  EXPECT_NEAR(value_at_or_before(states, lce, 0.63), lce_std, 2e-5);
-  // (2) the slack glut_max_r's controls, window by window
-  std::string controls_file = sum.states_file;
-  controls_file.replace(controls_file.size() - std::string("_states.sto").size(), std::string::npos, "_controls.sto");
-  const Table controls = read_sto(controls_file), std_controls = read_sto((std46 / "walk_subject_controls.sto").string());
-  double top = 0;
-  for (int w = 0; w < 9; ++w) {
-    const double t = 1.005 + 0.01 * w;
-    const double ours = value_at_or_before(controls, "glut_max_r", t), theirs = value_at_or_before(std_controls, "glut_max_r", t);
-    EXPECT_NEAR(ours, theirs, 0.01) << "window at " << t - 0.005 << " s";
-    top = std::max(top, theirs);
+  const Table std_states = read_sto((std46 / "walk_subject_states.sto").string());
+  const Table std_controls = read_sto((std46 / "walk_subject_controls.sto").string());
+  for (const bool exact : {true, false}) {
+    SCOPED_TRACE(exact ? "exact optimum" : "OpenSim's Ipopt");
+    RunToolOptions opt;
+    opt.out_dir = test::temp_dir("cmc_gait10dof18musc_whole_walk").string();
+    opt.model = (dir / "subject01.osim").string();
+    opt.exact_optimum = exact;
+    CmcRunSummary sum;
+    run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, nullptr, &sum);
+    EXPECT_TRUE(sum.failures.empty());
+    EXPECT_EQ(sum.windows, 126);  // 0.63 s to the last window's start, 1.89 s (final time - T)
+    const Table states = read_sto(sum.states_file);
+    // (1) the slack glut_max_l's starting fiber length
+    const std::string lce = "/forceset/glut_max_l/fiber_length";
+    const double lce_std = value_at_or_before(std_states, lce, 0.63);
+    EXPECT_NEAR(lce_std, 0.07521, 1e-5);
+    EXPECT_NEAR(value_at_or_before(states, lce, 0.63), lce_std, 2e-5);
+    if (exact) {
+      // (2) the slack glut_max_r's controls, window by window: the exact optimum puts its force
+      // on the bound, and muscle_control_for_force's target makes up for it
+      std::string controls_file = sum.states_file;
+      controls_file.replace(controls_file.size() - std::string("_states.sto").size(), std::string::npos,
+                            "_controls.sto");
+      const Table controls = read_sto(controls_file);
+      double top = 0;
+      for (int w = 0; w < 9; ++w) {
+        const double t = 1.005 + 0.01 * w;
+        const double ours = value_at_or_before(controls, "glut_max_r", t);
+        const double theirs = value_at_or_before(std_controls, "glut_max_r", t);
+        EXPECT_NEAR(ours, theirs, 0.01) << "window at " << t - 0.005 << " s";
+        top = std::max(top, theirs);
+      }
+      EXPECT_GT(top, 0.6);  // OpenSim's controls there rise to 0.65: the check is not of 0.02 against 0.02
+    }
+    // the activations held at their measured figures (see above)
+    const std::map<std::string, double> held =
+        exact ? std::map<std::string, double>{{"tib_ant_l", 0.16}, {"tib_ant_r", 0.14}}
+              : std::map<std::string, double>{{"tib_ant_l", 0.19}, {"tib_ant_r", 0.11}};
+    const WalkCheck w = check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto", held);
+    EXPECT_LE(w.worst_coordinate, 0.3);
   }
-  EXPECT_GT(top, 0.6);  // OpenSim's controls there rise to 0.65: the check is not of 0.02 against 0.02
-  const WalkCheck w = check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto",
-                                 {{"tib_ant_l", 0.16}, {"tib_ant_r", 0.14}});
-  EXPECT_LE(w.worst_coordinate, 0.3);
 }
 
 // the figures of a window-by-window replay (or their limits)
@@ -589,7 +616,7 @@ void expect_below(const WalkWindows& got, const WalkWindows& limit) {
   EXPECT_LT(got.worst_l, limit.worst_l);
 }
 
-WalkWindows walk_window_by_window(bool opensim_ipopt) {
+WalkWindows walk_window_by_window(bool exact_optimum) {
   WalkWindows w;
   const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
   const fs::path std46 = test::reference46_dir() / "gait10dof18musc_walk" / "cmc";
@@ -646,7 +673,7 @@ WalkWindows walk_window_by_window(bool opensim_ipopt) {
   };
   RunToolOptions opt;
   opt.out_dir = test::temp_dir("cmc_gait10dof18musc_windows").string();
-  opt.opensim_ipopt = opensim_ipopt;
+  opt.exact_optimum = exact_optimum;
   opt.model = (dir / "subject01.osim").string();
   CmcRunSummary sum;
   run_cmc_tool(SetupFile((dir / "walk_Setup_CMC.xml").string()), opt, &o, &sum);
@@ -667,29 +694,26 @@ WalkWindows walk_window_by_window(bool opensim_ipopt) {
 // and simulation are so checked on their own, free of the closed loop, which amplifies
 // differences far below these (see the whole-walk test above: the same run with a root
 // tolerance of 3.9e-3 instead of 4e-3 differs from itself by activation RMS 0.22).
-// Measured: muscle controls from OpenSim's states within 0.002 of OpenSim's in the median
-// window (half the root solver's tolerance, where both stop), 0.041 at worst (hamstrings_l at
-// 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber length 1.2e-4
-// (relative).
+// By default (OpenSim's Ipopt on the fast target, warm started from cohort's last window) the
+// muscle controls from OpenSim's states come within 0.0010 of OpenSim's in the median window,
+// 0.040 at worst (hamstrings_l at 1.18 s); the window ends, integrated with OpenSim's controls,
+// within 2e-5 rad, 0.003 rad/s, activation 8e-5 and fiber length 6e-5 (relative). The
+// in-process Ipopt iterations make these figures the same from run to run (Ipopt itself, with
+// MUMPS and ATLAS, moved them by up to 0.0005 with where its arrays lay in memory).
 TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   REQUIRE_REFERENCE();
   if (!fs::exists(test::reference46_dir() / "gait10dof18musc_walk" / "cmc")) GTEST_SKIP() << "needs ../opensim46";
-  expect_below(walk_window_by_window(false), {0.005, 0.06, 1e-4, 0.01, 2e-4, 2e-4});
+  expect_below(walk_window_by_window(false), {0.0015, 0.06, 1e-4, 0.012, 2e-4, 2e-4});
 }
 
-// The same with OpenSim's own optimizer (FastSolver::OpenSimIpopt), warm started from cohort's
-// last window: the controls from OpenSim's states come within 0.0006 to 0.0011 of OpenSim's in
-// the median window (0.002 by the exact optimum), 0.031 to 0.041 at worst (the figures move
-// from run to run in one process: Ipopt's linear algebra, ATLAS's BLAS here, rounds by where
-// its arrays lie in memory). The window ends, integrated with OpenSim's controls, are within
-// 0.0087 rad/s (ankle_angle_l at 0.92 s; 0.003 elsewhere): each window starts from the same
-// state with the same controls as the exact optimum's run, but the integrator's history (the
-// step it starts with, the damped fiber velocity's Newton start) differs from the first window
-// on, the initial-state windows having run on each solver's own controls.
-TEST(CmcReference, Gait10dof18muscWalkWindowByWindowWithOpenSimIpopt) {
+// The same with `--exact-optimum`: the controls from OpenSim's states within 0.002 of OpenSim's
+// in the median window (half the root solver's tolerance, where both stop), 0.041 at worst
+// (hamstrings_l at 1.18 s); window ends within 5e-5 rad, 0.003 rad/s, activation 9e-5 and fiber
+// length 1.2e-4 (relative).
+TEST(CmcReference, Gait10dof18muscWalkWindowByWindowExactOptimum) {
   REQUIRE_REFERENCE();
   if (!fs::exists(test::reference46_dir() / "gait10dof18musc_walk" / "cmc")) GTEST_SKIP() << "needs ../opensim46";
-  expect_below(walk_window_by_window(true), {0.0015, 0.06, 1e-4, 0.012, 2e-4, 2e-4});
+  expect_below(walk_window_by_window(true), {0.005, 0.06, 1e-4, 0.01, 2e-4, 2e-4});
 }
 
 // gait2354_walk (Thelen muscles, ControlSet constraints, 23 tasks, 77 actuators):
