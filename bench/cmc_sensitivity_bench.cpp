@@ -1,9 +1,10 @@
 // Issue 6 measurement (not a timing): how far CMC's closed loop carries differences far below
 // its own tolerances, on the gait10dof18musc walk tutorial (walk_Setup_CMC.xml with
-// subject01.osim, 0.6–1.9 s). The run with the setup as it is, and the same run with one
-// setting changed within what OpenSim itself accepts: the root solver's tolerance on each
-// control (OpenSim's 4e-3) at 3.9e-3 and 1e-4, the actuator predictor's accuracy (5e-6) at
-// 1e-7. For each pair, the worst muscle activation RMS between the two (the first splined at
+// subject01.osim, 0.6–1.9 s). The run with the setup as it is (by default: OpenSim's Ipopt on
+// the fast target), and the same run with one setting changed within what OpenSim itself
+// accepts: the root solver's tolerance on each control (OpenSim's 4e-3) at 3.9e-3 and 1e-4, the
+// actuator predictor's accuracy (5e-6) at 1e-7, each window's exact optimum instead of Ipopt's
+// stopping point. For each pair, the worst muscle activation RMS between the two (the first splined at
 // the second's rows, as the tests compare), and each run against OpenSim 4.6's run of the same
 // setup. Prints a Markdown section for BENCHMARKS.md.
 //   cmc_sensitivity_bench
@@ -43,7 +44,7 @@ Worst worst_column(const Table& a, const Table& b, const std::string& suffix, do
 struct Variant {
   const char* label;
   double root_tolerance, predictor_accuracy;
-  CmcOptions::FastSolver solver = CmcOptions::FastSolver::ExactQP;
+  CmcOptions::FastSolver solver = CmcOptions::FastSolver::OpenSimIpopt;
 };
 
 }  // namespace
@@ -56,12 +57,12 @@ int main() {
     return 2;
   }
   const Table opensim = read_sto(std46.string());
-  const std::vector<Variant> variants = {{"as set up (root tolerance 4e-3, predictor accuracy 5e-6)", 4e-3, 5e-6},
-                                         {"root tolerance 3.9e-3", 3.9e-3, 5e-6},
-                                         {"root tolerance 1e-4", 1e-4, 5e-6},
-                                         {"predictor accuracy 1e-7", 4e-3, 1e-7},
-                                         {"OpenSim's Ipopt (FastSolver::OpenSimIpopt)", 4e-3, 5e-6,
-                                          CmcOptions::FastSolver::OpenSimIpopt}};
+  const std::vector<Variant> variants = {
+      {"as set up (OpenSim's Ipopt on the fast target, root tolerance 4e-3, predictor accuracy 5e-6)", 4e-3, 5e-6},
+      {"root tolerance 3.9e-3", 3.9e-3, 5e-6},
+      {"root tolerance 1e-4", 1e-4, 5e-6},
+      {"predictor accuracy 1e-7", 4e-3, 1e-7},
+      {"each window's exact optimum (`--exact-optimum`)", 4e-3, 5e-6, CmcOptions::FastSolver::ExactQP}};
   std::vector<Table> runs;
   for (std::size_t i = 0; i < variants.size(); ++i) {
     CmcOptions o;
