@@ -6,10 +6,10 @@
 //   so_frame_opensim/<case>      the same, then moved to where OpenSim's Ipopt stops
 //                                (opensim_convergence_criterion 1e-4, as the AnalyzeTool path)
 //   so_tool/<case>               the whole run_static_optimization_tool (read, filter, solve,
-//                                write) by the fast path (SoSolve::CentralPath, the trial chain)
+//                                write) by the central path (SoSolve::CentralPath)
 //   so_tool_opensim_ipopt/<case> the same with OpenSim's Ipopt problem and settings
-//                                (SoSolve::OpenSimIpopt), the work of `cohort run-tool` without
-//                                process start
+//                                (SoSolve::OpenSimIpopt, its iterations in process), the work of
+//                                `cohort run-tool` and the trial chain without process start
 // Cases: arm26 (arm26_core_tests/so, 6 muscles), so_spring (gait10dof18musc, 18 muscles + 10
 // reserves/residuals, external loads), gait2354 (54 muscles; the frame's right-hand side is made
 // feasible as A·0.1 since the model has no residual actuators).

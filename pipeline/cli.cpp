@@ -148,12 +148,11 @@ int run_cli(int argc, char** argv) {
   run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
   run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
   run_tool_cmd->add_flag("--opensim-ipopt", rt.opensim_ipopt,
-                         "static optimization as OpenSim solves it, with its own Ipopt problem and settings each frame "
-                         "(about 10 ms per frame) instead of the central path at the setup's optimizer_convergence_criterion "
-                         "(tens of microseconds); CMC's fast target is solved that way by default");
+                         "solve as OpenSim does, with its own Ipopt problem and settings (the default: static optimization "
+                         "each frame, CMC's fast target each window; kept for earlier scripts)");
   run_tool_cmd->add_flag("--exact-optimum", rt.exact_optimum,
-                         "CMC: each window's fast target at its exact optimum instead of where OpenSim's Ipopt stops "
-                         "(OpenSim's results carry those stopping points)");
+                         "static optimization's frames and CMC's fast target at their exact optimum instead of where "
+                         "OpenSim's Ipopt stops (OpenSim's results carry those stopping points)");
 
   // the batch service (DESIGN.md §4)
   std::string manifest_path, db_arg, shard_arg;

@@ -165,7 +165,7 @@ Model with_coordinate_actuators_only(const Model& in) {
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt) {
   return run_static_optimization_tool(setup, opt, nullptr, nullptr,
-                                      opt.opensim_ipopt ? SoSolve::OpenSimIpopt : SoSolve::CentralPath);
+                                      opt.exact_optimum ? SoSolve::ExactOptimum : SoSolve::OpenSimIpopt);
 }
 
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& opt, const MuscleKind* as,
@@ -285,9 +285,9 @@ RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunTool
     so_opt.tolerance = s.convergence;
     so_opt.max_iterations = s.max_iterations;
     so.with_mass_matrix = true;
-  } else {
+  } else if (how == SoSolve::CentralPath) {
     so_opt.opensim_convergence_criterion = s.convergence > 0 ? s.convergence : 0;
-  }
+  }  // else the exact optimum
   StaticOptimizationSolver solver(so_opt);
   Workspace ws(model);
   StaticOptimizationFrame frame;

@@ -20,15 +20,19 @@ struct StaticOptimizationRunSummary {
 
 /// How each frame is solved (solvers/static_optimization.hpp).
 enum class SoSolve {
-  /// OpenSim's own Ipopt problem and settings (Method::OpenSimIpopt): OpenSim's results within
-  /// its regression tolerances on every standard; about 12 ms per frame (Ipopt's set-up per
-  /// solve).
+  /// OpenSim's own Ipopt problem and settings (Method::OpenSimIpopt) under the setup's
+  /// optimizer_convergence_criterion: OpenSim's results within its regression tolerances on
+  /// every standard. With activation exponent 2 Ipopt's iterations run in process
+  /// (solvers/simtk_ipopt_qp.hpp; tens of microseconds per frame), else Ipopt itself (about
+  /// 10 ms per frame). `cohort run-tool` and the trial chain (whose files must equal run-tool's on
+  /// the setup they leave); a criterion of 0 means the exact optimum.
   OpenSimIpopt,
   /// The optimum (the dense QP for p = 2, else Ipopt) moved to the central path at
   /// μ = optimizer_convergence_criterion / 11, where OpenSim's Ipopt stops when it runs down to
-  /// its smallest barrier parameter; tens of microseconds per frame. `cohort run-tool` and the
-  /// trial chain (whose files must equal run-tool's on the setup they leave).
+  /// its smallest barrier parameter (an approximation of OpenSim's stopping point).
   CentralPath,
+  /// Each frame's exact optimum, whatever the setup's criterion (`run-tool --exact-optimum`).
+  ExactOptimum,
 };
 
 /// Runs the setup: coordinates (degrees -> radians), padding + low-pass when a cutoff is given,
@@ -38,11 +42,11 @@ enum class SoSolve {
 /// and writes `<name>_StaticOptimization_activation.sto` and `<name>_StaticOptimization_force.sto`
 /// in the results directory. `as`, when given, re-types every muscle (OpenSim's
 /// testStaticOptimization runs arm26 as Millard2012EquilibriumMuscle that way). The first form
-/// (`cohort run-tool`) solves by SoSolve::CentralPath, or OpenSimIpopt with
-/// options.opensim_ipopt (`--opensim-ipopt`); the second as `how` says.
+/// (`cohort run-tool`) solves by SoSolve::OpenSimIpopt, or ExactOptimum with
+/// options.exact_optimum (`--exact-optimum`); the second as `how` says.
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options);
 RunToolReport run_static_optimization_tool(const SetupFile& setup, const RunToolOptions& options,
                                            const MuscleKind* as, StaticOptimizationRunSummary* summary,
-                                           SoSolve how = SoSolve::CentralPath);
+                                           SoSolve how = SoSolve::OpenSimIpopt);
 
 }  // namespace cohort

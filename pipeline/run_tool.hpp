@@ -13,12 +13,13 @@ struct RunToolOptions {
   std::string model;    ///< "" to use the setup's model_file
   std::ostream* log = nullptr;  ///< progress and warnings (nullptr: silent)
   /// `--opensim-ipopt`: OpenSim's own Ipopt problem and settings (SimTK::InteriorPointOptimizer's,
-  /// solvers/ipopt_library.hpp) in AnalyzeTool's static optimization (each frame;
-  /// SoSolve::OpenSimIpopt, instead of the central path at the setup's convergence criterion).
-  /// CMCTool's fast target takes them by default (FastSolver::OpenSimIpopt, in process).
+  /// solvers/ipopt_library.hpp) in AnalyzeTool's static optimization (SoSolve::OpenSimIpopt) and
+  /// CMCTool's fast target (FastSolver::OpenSimIpopt): the default, so this only overrides a
+  /// CmcOptions override's FastSolver::ExactQP
   bool opensim_ipopt = false;
-  /// `--exact-optimum`: CMCTool's fast target solved to its exact optimum each window (the dense
-  /// QP, FastSolver::ExactQP) instead of where OpenSim's Ipopt stops
+  /// `--exact-optimum`: each static optimization frame (SoSolve::ExactOptimum) and each CMC
+  /// window's fast target (FastSolver::ExactQP) solved to its exact optimum instead of where
+  /// OpenSim's Ipopt stops
   bool exact_optimum = false;
 };
 

@@ -93,14 +93,16 @@ struct Filter2 {
 };
 
 struct Ipopt311 {
-  // the scaled problem: f_s = df Σ (q x² + l x), c_s = dc (b − A x), relaxed bounds
-  int n = 0, m = 0;
+  // the scaled problem: f_s = df Σ (q x² + l x), c_s = dc (b − A x), relaxed bounds on the
+  // variables bi (each has two; the others none)
+  int n = 0, m = 0, nb = 0;
+  std::vector<int> bi;
   double df = 1;
   VectorXd dc;
-  VectorXd q, l, b, xl, xu;
+  VectorXd q, l, b, xl, xu;  // xl, xu: of the bounded variables
   MatrixXd J;  // ∂c_s/∂x = −dc A
 
-  // the iterate
+  // the iterate (zl, zu: of the bounded variables)
   VectorXd x, y, zl, zu;
   double mu = 1, tau = 0;
 
@@ -124,20 +126,30 @@ struct Ipopt311 {
 
   Eigen::LLT<MatrixXd> JJt;
   // LeastSquareMultipliers: [I Jᵀ; J 0] [w; y] = [z_L − ∇f − z_U; 0]
-  VectorXd least_square_y(const VectorXd& gf) const { return JJt.solve(J * (zl - gf - zu)); }
+  VectorXd least_square_y(const VectorXd& gf) const {
+    VectorXd r = -gf;
+    r(bi) = zl - gf(bi) - zu;  // (the same rounding as z_L − ∇f − z_U where every variable is bounded)
+    return JJt.solve(J * r);
+  }
+  VectorXd slack_l(const VectorXd& v) const { return v(bi) - xl; }
+  VectorXd slack_u(const VectorXd& v) const { return xu - v(bi); }
 
   VectorXd grad_f(const VectorXd& v) const { return df * (2. * q.cwiseProduct(v) + l); }
   double f(const VectorXd& v) const { return df * (q.cwiseProduct(v).dot(v) + l.dot(v)); }
   VectorXd c(const VectorXd& v) const { return b + J * v; }  // J v = −dc A v, b holds dc b
-  VectorXd grad_lag(const VectorXd& gf) const { return gf + J.transpose() * y - zl + zu; }
+  VectorXd grad_lag(const VectorXd& gf) const {
+    VectorXd g = gf + J.transpose() * y;
+    g(bi) = g(bi) - zl + zu;
+    return g;
+  }
   double avrg_compl(const VectorXd& sl, const VectorXd& su) const {
-    return (sl.cwiseProduct(zl).sum() + su.cwiseProduct(zu).sum()) / (2. * n);
+    return (sl.cwiseProduct(zl).sum() + su.cwiseProduct(zu).sum()) / (2. * nb);
   }
 
   double nlp_error(const VectorXd& gl, const VectorXd& cv, const VectorXd& sl, const VectorXd& su) const {
     const double zsum = zl.lpNorm<1>() + zu.lpNorm<1>();
-    const double s_c = std::max(kSMax, zsum / (2. * n)) / kSMax;
-    const double s_d = std::max(kSMax, (y.lpNorm<1>() + zsum) / (m + 2. * n)) / kSMax;
+    const double s_c = std::max(kSMax, zsum / (2. * nb)) / kSMax;
+    const double s_d = std::max(kSMax, (y.lpNorm<1>() + zsum) / (m + 2. * nb)) / kSMax;
     const double compl_max = std::max(sl.cwiseProduct(zl).lpNorm<Eigen::Infinity>(),
                                       su.cwiseProduct(zu).lpNorm<Eigen::Infinity>());
     double e = gl.lpNorm<Eigen::Infinity>() / s_d;
@@ -152,18 +164,18 @@ struct Ipopt311 {
                              double avrg, double mu_lo) const {
     VectorXd ax, ay, azl, azu, cx, cy, czl, czu;
     solve(sl, su, -gl, -cv, -sl.cwiseProduct(zl), -su.cwiseProduct(zu), ax, ay, azl, azu);
-    const VectorXd avrg_n = VectorXd::Constant(n, avrg);
-    solve(sl, su, VectorXd::Zero(n), VectorXd::Zero(m), avrg_n, avrg_n, cx, cy, czl, czu);
+    const VectorXd avrg_b = VectorXd::Constant(nb, avrg);
+    solve(sl, su, VectorXd::Zero(n), VectorXd::Zero(m), avrg_b, avrg_b, cx, cy, czl, czu);
     const double gl2 = std::pow(gl.norm(), 2), c2 = std::pow(cv.norm(), 2);
     auto qf = [&](double sg) {
-      const VectorXd dx = ax + sg * cx, dzl = azl + sg * czl, dzu = azu + sg * czu;
+      const VectorXd dx = (ax + sg * cx)(bi), dzl = azl + sg * czl, dzu = azu + sg * czu;
       const double ap = std::min(frac_to_bound(sl, dx, tau), frac_to_bound(su, -dx, tau));
       const double ad = std::min(frac_to_bound(zl, dzl, tau), frac_to_bound(zu, dzu, tau));
       const double dual = std::pow(1. - ad, 2) * gl2 / n;
       const double primal = std::pow(1. - ap, 2) * c2 / m;
       const double cl = (sl + ap * dx).cwiseProduct(zl + ad * dzl).squaredNorm();
       const double cu = (su - ap * dx).cwiseProduct(zu + ad * dzu).squaredNorm();
-      return dual + primal + (cl + cu) / (2. * n);
+      return dual + primal + (cl + cu) / (2. * nb);
     };
     // PerformGoldenSection; a negative q marks a value not computed yet
     auto golden = [&](double up_in, double q_up, double lo_in, double q_lo) {
@@ -267,7 +279,8 @@ struct Ipopt311 {
   MatrixXd MinvJt;
   bool factor(const VectorXd& sl, const VectorXd& su) {
     MatrixXd M = B;  // its lower triangle
-    M.diagonal() += zl.cwiseQuotient(sl) + zu.cwiseQuotient(su);
+    const VectorXd sigma_x = zl.cwiseQuotient(sl) + zu.cwiseQuotient(su);
+    for (int k = 0; k < nb; ++k) M(bi[k], bi[k]) += sigma_x[k];
     M_llt.compute(M);
     if (M_llt.info() != Eigen::Success) return false;
     MinvJt = M_llt.solve(J.transpose());
@@ -277,12 +290,14 @@ struct Ipopt311 {
   // K [dx; dy; dzl; dzu] = [rx; rc; rzl; rzu] with Ipopt's K (PDFullSpaceSolver::SolveOnce)
   void solve(const VectorXd& sl, const VectorXd& su, const VectorXd& rx, const VectorXd& rc, const VectorXd& rzl,
              const VectorXd& rzu, VectorXd& dx, VectorXd& dy, VectorXd& dzl, VectorXd& dzu) const {
-    const VectorXd r = rx + rzl.cwiseQuotient(sl) - rzu.cwiseQuotient(su);
+    VectorXd r = rx;
+    r(bi) = r(bi) + rzl.cwiseQuotient(sl) - rzu.cwiseQuotient(su);
     const VectorXd Minv_r = M_llt.solve(r);
     dy = S_llt.solve(J * Minv_r - rc);
     dx = Minv_r - MinvJt * dy;
-    dzl = (rzl - zl.cwiseProduct(dx)).cwiseQuotient(sl);
-    dzu = (rzu + zu.cwiseProduct(dx)).cwiseQuotient(su);
+    const VectorXd dxb = dx(bi);
+    dzl = (rzl - zl.cwiseProduct(dxb)).cwiseQuotient(sl);
+    dzu = (rzu + zu.cwiseProduct(dxb)).cwiseQuotient(su);
   }
 };
 
@@ -302,10 +317,15 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   if (s.warm_start && (y_io.size() != m || zl_io.size() != n || zu_io.size() != n))
     return unsupported("warm start without multipliers");
   std::vector<int> free_vars;
+  std::vector<int> bounded;  // among the variables not fixed
   for (int i = 0; i < n; ++i) {
-    if (!(p.lower[i] > -kInfinity && p.upper[i] < kInfinity)) return unsupported("a variable without two bounds");
+    const bool has_l = p.lower[i] > -kInfinity, has_u = p.upper[i] < kInfinity;
+    if (has_l != has_u) return unsupported("a variable with one bound");
     if (p.lower[i] > p.upper[i]) return unsupported("inconsistent bounds");
-    if (p.lower[i] < p.upper[i]) free_vars.push_back(i);
+    if (p.lower[i] < p.upper[i]) {
+      if (has_l) bounded.push_back(static_cast<int>(free_vars.size()));
+      free_vars.push_back(i);
+    }
   }
   if (static_cast<int>(free_vars.size()) < n) {
     // TNLPAdapter's fixed_variable_treatment make_parameter: a variable with equal bounds is
@@ -357,9 +377,12 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     return R;
   }
 
+  if (bounded.empty()) return unsupported("no bounds");
   Ipopt311 I;
   I.n = n;
   I.m = m;
+  I.bi = bounded;
+  I.nb = static_cast<int>(bounded.size());
   I.q = p.q;
   I.l = p.l;
   // GradientScaling at the starting point as given
@@ -377,21 +400,26 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   if (I.JJt.info() != Eigen::Success) return unsupported("rank-deficient constraints");
   I.b = I.dc.cwiseProduct(p.b);
   // OrigIpoptNLP::relax_bounds
-  I.xl = p.lower - kBoundRelaxFactor * p.lower.cwiseAbs().cwiseMax(1.);
-  I.xu = p.upper + kBoundRelaxFactor * p.upper.cwiseAbs().cwiseMax(1.);
+  {
+    const VectorXd lo = p.lower(I.bi), hi = p.upper(I.bi);
+    I.xl = lo - kBoundRelaxFactor * lo.cwiseAbs().cwiseMax(1.);
+    I.xu = hi + kBoundRelaxFactor * hi.cwiseAbs().cwiseMax(1.);
+  }
 
   // the starting point
   if (s.warm_start) {
     // WarmStartIterateInitializer: the multipliers scaled and clipped, x and z pushed
     I.y = (I.df * y_io.cwiseQuotient(I.dc)).cwiseMax(-kWarmStartMultInitMax).cwiseMin(kWarmStartMultInitMax);
-    I.zl = (I.df * zl_io).cwiseMin(kWarmStartMultInitMax).cwiseMax(kWarmStartMultBoundPush);
-    I.zu = (I.df * zu_io).cwiseMin(kWarmStartMultInitMax).cwiseMax(kWarmStartMultBoundPush);
-    I.x = push_variables(x_io, I.xl, I.xu, kWarmStartBoundPush, kWarmStartBoundFrac);
+    I.zl = (I.df * zl_io(I.bi)).cwiseMin(kWarmStartMultInitMax).cwiseMax(kWarmStartMultBoundPush);
+    I.zu = (I.df * zu_io(I.bi)).cwiseMin(kWarmStartMultInitMax).cwiseMax(kWarmStartMultBoundPush);
+    I.x = x_io;
+    I.x(I.bi) = push_variables(x_io(I.bi), I.xl, I.xu, kWarmStartBoundPush, kWarmStartBoundFrac);
   } else {
     // DefaultIterateInitializer: x pushed, z = 1, y the least-squares multipliers
-    I.x = push_variables(x_io, I.xl, I.xu, kBoundPush, kBoundFrac);
-    I.zl = VectorXd::Constant(n, kBoundMultInit);
-    I.zu = VectorXd::Constant(n, kBoundMultInit);
+    I.x = x_io;
+    I.x(I.bi) = push_variables(x_io(I.bi), I.xl, I.xu, kBoundPush, kBoundFrac);
+    I.zl = VectorXd::Constant(I.nb, kBoundMultInit);
+    I.zu = VectorXd::Constant(I.nb, kBoundMultInit);
     I.y = I.least_square_y(I.grad_f(I.x));
     if (I.y.lpNorm<Eigen::Infinity>() > kConstrMultInitMax) I.y.setZero();
   }
@@ -402,7 +430,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   const double mu_floor = std::min(s.tolerance, I.df * s.tolerance) / 11.;
 
   for (int iter = 0;; ++iter) {
-    const VectorXd sl = I.x - I.xl, su = I.xu - I.x;
+    const VectorXd sl = I.slack_l(I.x), su = I.slack_u(I.x);
     if (sl.minCoeff() < kEps * std::min(1., I.mu) || su.minCoeff() < kEps * std::min(1., I.mu))
       return unsupported("a slack below Ipopt's safeguard");
     const VectorXd gf = I.grad_f(I.x);
@@ -497,9 +525,10 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     if ((dx.cwiseAbs().array() / (I.x.cwiseAbs().array() + 1.)).maxCoeff() <= kTinyStepTol)
       return unsupported("a tiny step");
     if (I.watchdog_shortened_iter >= kWatchdogShortenedIterTrigger) return unsupported("the watchdog");
-    const VectorXd grad_barr = gf - mu * sl.cwiseInverse() + mu * su.cwiseInverse();
+    VectorXd grad_barr = gf;
+    grad_barr(I.bi) = gf(I.bi) - mu * sl.cwiseInverse() + mu * su.cwiseInverse();
     auto barrier = [&](const VectorXd& v) {
-      return I.f(v) - mu * ((v - I.xl).array().log().sum() + (I.xu - v).array().log().sum());
+      return I.f(v) - mu * (I.slack_l(v).array().log().sum() + I.slack_u(v).array().log().sum());
     };
     const double ref_theta = theta;
     const double ref_barr = barrier(I.x);
@@ -515,7 +544,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     // slacks Ipopt would have to correct
     bool slack_adjust = false;
     auto acceptable = [&](const VectorXd& xt, double alpha_test) {
-      const VectorXd slt = xt - I.xl, sut = I.xu - xt;
+      const VectorXd slt = I.slack_l(xt), sut = I.slack_u(xt);
       if (slt.minCoeff() < kEps * std::min(1., mu) || sut.minCoeff() < kEps * std::min(1., mu)) {
         slack_adjust = true;
         return false;
@@ -540,7 +569,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
       // the filter reset heuristic needs 5 successive filter rejections: not followed here
       return accept && I.ls_filter.acceptable(trial_barr, trial_theta);
     };
-    const double alpha_max = std::min(frac_to_bound(sl, dx, I.tau), frac_to_bound(su, -dx, I.tau));
+    const double alpha_max = std::min(frac_to_bound(sl, dx(I.bi), I.tau), frac_to_bound(su, -dx(I.bi), I.tau));
     double alpha_min = kGammaTheta;  // CalculateAlphaMin
     if (ref_gBD < 0.) {
       alpha_min = std::min(kGammaTheta, kGammaPhi * ref_theta / -ref_gBD);
@@ -566,7 +595,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
           c_soc = alpha_soc * c_soc + I.c(xt);
           VectorXd sx, sy, szl, szu;
           I.solve(sl, su, -gl, -c_soc, rzl, rzu, sx, sy, szl, szu);
-          alpha_soc = std::min(frac_to_bound(sl, sx, I.tau), frac_to_bound(su, -sx, I.tau));
+          alpha_soc = std::min(frac_to_bound(sl, sx(I.bi), I.tau), frac_to_bound(su, -sx(I.bi), I.tau));
           xt = I.x + alpha_soc * sx;
           if (acceptable(xt, alpha_test)) {
             accept = true;
@@ -600,12 +629,12 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     VectorXd zlt = I.zl + alpha_dual * dzl, zut = I.zu + alpha_dual * dzu;
     I.y += alpha * dy;
     I.x = xt;
-    const VectorXd slt = xt - I.xl, sut = I.xu - xt;
+    const VectorXd slt = I.slack_l(xt), sut = I.slack_u(xt);
     // IpoptAlgorithm::correct_bound_multiplier (μ: in the free mode the trial point's average
     // complementarity)
     {
       const double mu_c =
-          I.free_mode ? std::min((slt.cwiseProduct(zlt).sum() + sut.cwiseProduct(zut).sum()) / (2. * n), 1e3) : mu;
+          I.free_mode ? std::min((slt.cwiseProduct(zlt).sum() + sut.cwiseProduct(zut).sum()) / (2. * I.nb), 1e3) : mu;
       auto correct = [&](VectorXd& z, const VectorXd& sv) {
         const VectorXd compl_v = sv.cwiseProduct(z);
         if (compl_v.cwiseAbs().maxCoeff() <= kKappaSigma * mu_c && compl_v.minCoeff() >= 1. / kKappaSigma * mu_c) return;
@@ -629,8 +658,11 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   // OrigIpoptNLP::FinalizeSolution: honor_original_bounds, the multipliers unscaled
   x_io = I.x.cwiseMax(p.lower).cwiseMin(p.upper);
   y_io = I.dc.cwiseProduct(I.y) / I.df;
-  zl_io = I.zl / I.df;
-  zu_io = I.zu / I.df;
+  // a variable without bounds: ∓1e19, as 3.2's TNLPAdapter::FinalizeSolution leaves it (3.11: 0)
+  zl_io = VectorXd::Constant(n, -kInfinity);
+  zu_io = VectorXd::Constant(n, kInfinity);
+  zl_io(I.bi) = I.zl / I.df;
+  zu_io(I.bi) = I.zu / I.df;
   return R;
 }
 

@@ -7,8 +7,9 @@
 // Debian's Ipopt 3.11.9 takes about 1 ms per iteration on an 8-force problem: MUMPS 5.5 sizes a
 // save file at every solve, Ipopt 3.11 times each step with getrusage, and each L-BFGS column
 // is its own MUMPS call. The fast target is a quadratic program,
-//     min Σ q_i x_i² + l_i x_i   s.t.   b − A x = 0,   lo ≤ x ≤ hi   (every bound finite),
-// on which Ipopt takes one path through its algorithm. This file follows that path with the
+//     min Σ q_i x_i² + l_i x_i   s.t.   b − A x = 0,   lo ≤ x ≤ hi   (finite bounds),
+// on which Ipopt takes one path through its algorithm; so is static optimization's frame with
+// activation exponent 2, whose reserves have no bounds. This file follows that path with the
 // options SimTK's InteriorPointOptimizer and CMCTool set (SimTKIpoptSettings) and the bundled
 // Ipopt's defaults, step for step: TNLPAdapter's fixed variables, OrigIpoptNLP's bound
 // relaxation 1e-8, GradientScaling, Default/WarmStartIterateInitializer, recalc_y,
@@ -26,7 +27,7 @@
 // iteration limit is tested before convergence, a tiny step needs no feasibility, x is not
 // clipped into its bounds before the push, the gradient scaling has no 1e-8 floor.
 //
-// Where Ipopt would leave that path — a one-sided or free variable, a square problem or one
+// Where Ipopt would leave that path — a variable with one bound, a square problem or one
 // with too few free variables, the restoration phase, the watchdog, a tiny step, a slack that
 // needs Ipopt's safeguard, a system whose inertia would need correcting — the result says so
 // (Unsupported, with the reason) and the caller runs Debian's Ipopt itself.
@@ -56,7 +57,9 @@ struct SimTKIpoptSettings {
 };
 
 /// min Σ q_i x_i² + l_i x_i  s.t.  b − A x = 0,  lower ≤ x ≤ upper: CMC's fast target in forces
-/// (q = 1/F², l the state tasks' gradient terms), as its Ipopt problem states it.
+/// (q = 1/F², l the state tasks' gradient terms), as its Ipopt problem states it, or static
+/// optimization's frame in controls (q = 1, l = 0). A bound at or beyond ±1e19 is none (Ipopt's
+/// nlp_lower/upper_bound_inf); each variable has two or none, or is fixed (lower = upper).
 struct SimTKIpoptQp {
   Eigen::VectorXd q, l;
   Eigen::MatrixXd A;

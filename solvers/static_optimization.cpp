@@ -400,6 +400,27 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve_opensim_ipopt(cons
   }
   OpenSimFrame frame{&I.A_acc, &I.b_acc, options_.activation_exponent, 0};
   Eigen::VectorXd x = Eigen::VectorXd::Zero(n);  // StaticOptimization::record: "initial guess to zeros"
+  // SimTK::InteriorPointOptimizer::optimize with StaticOptimization::record's settings; the
+  // start is zero, where the objective's gradient is zero (df = 1)
+  SimTKIpoptSettings simtk;
+  simtk.tolerance = options_.tolerance;
+  simtk.max_iterations = options_.max_iterations;
+  simtk.max_gradient = 1;
+  // with activation_exponent 2 the problem is CMC's fast target's kind: Ipopt's iterations in
+  // process (simtk_ipopt_qp.hpp), Ipopt itself where they leave the path followed there
+  if (options_.activation_exponent == 2) {
+    SimTKIpoptQp qp{Eigen::VectorXd::Ones(n), Eigen::VectorXd::Zero(n), I.A_acc, I.b_acc, xl, xu};
+    Eigen::VectorXd y, zl, zu;
+    const SimTKIpoptQpResult q = solve_simtk_ipopt_qp(qp, simtk, x, y, zl, zu);
+    if (q.status != SimTKIpoptQpResult::Status::Unsupported) {
+      StaticOptimizationFrameResult r =
+          ipopt_result(q.status == SimTKIpoptQpResult::Status::Solved ? Solve_Succeeded : Maximum_Iterations_Exceeded, x,
+                       x.squaredNorm(), q.iterations);
+      fill_violation(P, r, std::numeric_limits<double>::infinity());
+      I.last = r.x;
+      return r;
+    }
+  }
   double objective = 0;
   ApplicationReturnStatus st;
   {
@@ -418,12 +439,6 @@ StaticOptimizationFrameResult StaticOptimizationSolver::solve_opensim_ipopt(cons
       I.opensim_m = m;
       I.opensim_lower = xl;
       I.opensim_upper = xu;
-      // SimTK::InteriorPointOptimizer::optimize with StaticOptimization::record's settings; the
-      // start is zero, where the objective's gradient is zero (df = 1)
-      SimTKIpoptSettings simtk;
-      simtk.tolerance = options_.tolerance;
-      simtk.max_iterations = options_.max_iterations;
-      simtk.max_gradient = 1;
       add_simtk_ipopt_options(ip, I.opensim, simtk);
       ip.intermediate(I.opensim, opensim_intermediate);
     }

@@ -113,20 +113,21 @@ TEST(SimTKIpoptQp, FollowsIpoptOnTheFastTargetsOfOpenSimsSetups) {
 }
 
 // Where the in-process iterations leave Ipopt's path they say so, and Ipopt itself solves the
-// problem: a force without bounds (a free variable, which the fast target never has).
+// problem: a variable with one bound (Ipopt's damping of one-sided bounds is not followed).
+// With that variable free instead (static optimization's reserves), both take the same path.
 TEST(SimTKIpoptQp, LeavesProblemsOffItsPathToIpopt) {
   SimTKIpoptQp p;
   p.q = Eigen::Vector3d(1e-4, 1e-4, 1);
   p.l = Eigen::Vector3d::Zero();
   p.A = Eigen::RowVector3d(0.02, 0.03, 1);
   p.b = Eigen::VectorXd::Constant(1, 2.0);
-  p.lower = Eigen::Vector3d(0, 0, -1e20);
+  p.lower = Eigen::Vector3d(0, 0, 0);
   p.upper = Eigen::Vector3d(1000, 1000, 1e20);
   SimTKIpoptSettings s;
   Eigen::VectorXd x = Eigen::Vector3d::Zero(), y, zl, zu;
   const SimTKIpoptQpResult r = solve_simtk_ipopt_qp(p, s, x, y, zl, zu);
   EXPECT_EQ(r.status, Status::Unsupported);
-  EXPECT_STREQ(r.why, "a variable without two bounds");
+  EXPECT_STREQ(r.why, "a variable with one bound");
   EXPECT_EQ(x, Eigen::Vector3d::Zero());  // left as it was
   const SimTKIpoptQpResult ipopt = solve_simtk_qp_by_ipopt(p, s, x, y, zl, zu);
   ASSERT_EQ(ipopt.status, Status::Solved);
@@ -137,6 +138,17 @@ TEST(SimTKIpoptQp, LeavesProblemsOffItsPathToIpopt) {
   const Eigen::Vector3d opt = dir * (p.b[0] / p.A.row(0).dot(dir));
   EXPECT_LT((x - opt).lpNorm<Eigen::Infinity>(), 1e-2 * opt.lpNorm<Eigen::Infinity>());
   EXPECT_NEAR(p.A.row(0).dot(x), p.b[0], 1e-4);
+
+  p.lower[2] = -1e20;  // free
+  Eigen::VectorXd xo = Eigen::Vector3d::Zero(), yo, zlo, zuo, xi = xo, yi, zli, zui;
+  const SimTKIpoptQpResult ours = solve_simtk_ipopt_qp(p, s, xo, yo, zlo, zuo);
+  const SimTKIpoptQpResult theirs = solve_simtk_qp_by_ipopt(p, s, xi, yi, zli, zui);
+  ASSERT_EQ(ours.status, Status::Solved) << ours.why;
+  ASSERT_EQ(theirs.status, Status::Solved);
+  EXPECT_EQ(ours.iterations, theirs.iterations);
+  EXPECT_LT((xo - xi).lpNorm<Eigen::Infinity>(), 1e-9 * xi.lpNorm<Eigen::Infinity>());
+  EXPECT_LT((yo - yi).lpNorm<Eigen::Infinity>(), 1e-9 * yi.lpNorm<Eigen::Infinity>());
+  EXPECT_EQ(zlo[2], -1e19);  // the free variable's: as the Ipopt Simbody bundles return it
 }
 
 }  // namespace

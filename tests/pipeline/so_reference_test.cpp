@@ -10,9 +10,10 @@
 //     (held to 0.002, see the test).
 // OpenSim's results are those of an Ipopt stopped at optimizer_convergence_criterion, not the
 // optimum (solvers/static_optimization.hpp). Each case runs with OpenSim's own Ipopt problem and
-// settings (SoSolve::OpenSimIpopt), within OpenSim's tolerances everywhere, and by the fast
-// path that `cohort run-tool` and the trial chain use (SoSolve::CentralPath), within them
-// everywhere but the whole of so_spring (4.12 N; see Gait10dofSpringCentralPath).
+// settings (SoSolve::OpenSimIpopt, what `cohort run-tool` and the trial chain use; its
+// iterations in process), within OpenSim's tolerances everywhere, and by the central path
+// (SoSolve::CentralPath, an approximation of OpenSim's stopping point), within them everywhere
+// but the whole of so_spring (4.12 N; see Gait10dofSpringCentralPath).
 #include <gtest/gtest.h>
 
 #include <pugixml.hpp>
@@ -137,30 +138,34 @@ TEST(StaticOptimizationReference, Arm26Thelen) {
   }
 }
 
-// `cohort run-tool --opensim-ipopt` (RunToolOptions::opensim_ipopt) solves as OpenSim does:
-// its files are those of SoSolve::OpenSimIpopt, and without the flag those of the central path
-TEST(StaticOptimizationReference, RunToolFlagChoosesOpenSimsIpopt) {
+// `cohort run-tool` solves as OpenSim does by default: its files are those of
+// SoSolve::OpenSimIpopt (with `--opensim-ipopt` too); with `--exact-optimum` those of each
+// frame's optimum
+TEST(StaticOptimizationReference, RunToolSolvesAsOpenSimByDefault) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
   const fs::path tmp = test::temp_dir("so_arm26_flag");
   const std::string setup = patched(dir / "arm26_Setup_StaticOptimization.xml", {}, tmp);
-  auto by_run_tool = [&](bool flag, const std::string& sub) {
+  auto by_run_tool = [&](bool opensim_flag, bool exact_flag, const std::string& sub) {
     RunToolOptions o;
     o.out_dir = (tmp / sub).string();
-    o.opensim_ipopt = flag;
+    o.opensim_ipopt = opensim_flag;
+    o.exact_optimum = exact_flag;
     const RunToolReport rep = run_tool(setup, o);
     EXPECT_EQ(rep.outputs.size(), 2u);
     return read_sto(rep.outputs.at(0));
   };
-  const Table with_flag = by_run_tool(true, "flag"), without = by_run_tool(false, "default");
+  const Table by_default = by_run_tool(false, false, "default"), with_flag = by_run_tool(true, false, "flag"),
+              exact = by_run_tool(false, true, "exact");
   const SoRun opensim = run(setup, tmp / "opensim", nullptr, SoSolve::OpenSimIpopt);
-  const SoRun central = run(setup, tmp / "central", nullptr, SoSolve::CentralPath);
-  ASSERT_EQ(with_flag.data.rows(), opensim.activation.data.rows());
-  ASSERT_EQ(without.data.rows(), central.activation.data.rows());
+  const SoRun optimum = run(setup, tmp / "optimum", nullptr, SoSolve::ExactOptimum);
+  ASSERT_EQ(by_default.data.rows(), opensim.activation.data.rows());
+  ASSERT_EQ(exact.data.rows(), optimum.activation.data.rows());
+  EXPECT_EQ((by_default.data - opensim.activation.data).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_EQ((with_flag.data - opensim.activation.data).cwiseAbs().maxCoeff(), 0.0);
-  EXPECT_EQ((without.data - central.activation.data).cwiseAbs().maxCoeff(), 0.0);
-  // the two solvers stop at different points
-  EXPECT_GT((with_flag.data - without.data).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_EQ((exact.data - optimum.activation.data).cwiseAbs().maxCoeff(), 0.0);
+  // the two stop at different points
+  EXPECT_GT((by_default.data - exact.data).cwiseAbs().maxCoeff(), 1e-6);
 }
 
 TEST(StaticOptimizationReference, Arm26Millard) {
@@ -221,7 +226,7 @@ TEST(StaticOptimizationReference, Gait10dofSpring) {
 }
 
 TEST(StaticOptimizationReference, Gait10dofSpringCentralPath) {
-  // The fast path: the optimum moved to the central path at μ = 1e-4/11, Ipopt's smallest
+  // The central path: the optimum moved to it at μ = 1e-4/11, Ipopt's smallest
   // barrier parameter. Where OpenSim's Ipopt ran down to it the standard is that point: its
   // objective exceeds the optimum by the central path's excess (7.2e-5 vs 7.1e-5 at 0.5 s),
   // and on 0.5-0.805 s every force column meets OpenSim's 3 N (2.74 N, soleus_l; 3.91 N at the

@@ -13,6 +13,7 @@
 #include "model/dynamics.hpp"
 #include "model/kinematics.hpp"
 #include "model/osim_reader.hpp"
+#include "solvers/simtk_ipopt_qp.hpp"
 #include "solvers/static_optimization.hpp"
 #include "tests/test_support.hpp"
 
@@ -227,6 +228,61 @@ TEST(StaticOptimization, OpenSimIpoptStopsNearTheOptimumNotOnIt) {
   StaticOptimizationProblem no_mass = P;
   no_mass.mass.resize(0, 0);
   EXPECT_THROW(s.solve(no_mass), std::invalid_argument);
+}
+
+// Method::OpenSimIpopt with activation exponent 2 runs Ipopt's iterations in process
+// (simtk_ipopt_qp.hpp): on random frames with free reserves (unbounded controls) and a mass
+// matrix, the same iterations as Ipopt itself on OpenSim's problem (accelerations of unit
+// controls, from zero, nlp_scaling_max_gradient 1) and the same controls to round-off
+TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1, 1);
+  int same = 0, cases = 0;
+  double worst = 0;
+  for (int k = 0; k < 30; ++k) {
+    const int m = 2 + k % 4, n = m + 4 + k % 7, reserves = m;
+    StaticOptimizationProblem P = random_problem(rng, m, n, reserves);
+    Eigen::MatrixXd G(m, m);
+    for (int i = 0; i < m; ++i)
+      for (int j = 0; j < m; ++j) G(i, j) = u(rng);
+    P.mass = G * G.transpose() + m * Eigen::MatrixXd::Identity(m, m);
+    StaticOptimizationOptions o;
+    o.method = StaticOptimizationOptions::Method::OpenSimIpopt;
+    o.tolerance = 1e-4;
+    o.max_iterations = 100;
+    StaticOptimizationSolver solver(o);
+    const auto r = solver.solve(P);
+    // the same problem, as the in-process path states it, by Ipopt itself
+    const Eigen::LLT<Eigen::MatrixXd> llt(P.mass);
+    SimTKIpoptQp qp{Eigen::VectorXd::Ones(n), Eigen::VectorXd::Zero(n), llt.solve(P.A), llt.solve(P.b), P.lower, P.upper};
+    for (int j = 0; j < n; ++j) {
+      if (!std::isfinite(qp.lower[j])) qp.lower[j] = -2e19;
+      if (!std::isfinite(qp.upper[j])) qp.upper[j] = 2e19;
+    }
+    SimTKIpoptSettings s;
+    s.tolerance = 1e-4;
+    s.max_iterations = 100;
+    s.max_gradient = 1;
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(n), y, zl, zu, xc = x, yc, zlc, zuc;
+    const SimTKIpoptQpResult in_process = solve_simtk_ipopt_qp(qp, s, xc, yc, zlc, zuc);
+    const SimTKIpoptQpResult ipopt = solve_simtk_qp_by_ipopt(qp, s, x, y, zl, zu);
+    ASSERT_EQ(ipopt.status, SimTKIpoptQpResult::Status::Solved) << k;
+    if (in_process.status == SimTKIpoptQpResult::Status::Unsupported) {
+      std::cout << "  frame " << k << ": " << in_process.why << "\n";
+      continue;
+    }
+    ++cases;
+    ASSERT_TRUE(r.ok()) << r.message;
+    EXPECT_EQ((r.x - xc).lpNorm<Eigen::Infinity>(), 0) << k;  // the solver took the in-process path
+    if (in_process.iterations != ipopt.iterations) continue;
+    ++same;
+    worst = std::max(worst, (xc - x).lpNorm<Eigen::Infinity>() / (1 + x.lpNorm<Eigen::Infinity>()));
+  }
+  std::cout << "  " << cases << " of 30 frames in process, the same iterations as Ipopt in " << same
+            << ", controls within " << worst << "\n";
+  EXPECT_GE(cases, 27);
+  EXPECT_GE(same, cases - 1);
+  EXPECT_LT(worst, 1e-8);
 }
 
 TEST(StaticOptimizationFrame, MassMatrixOfTheRowsIsTheReducedOne) {
