@@ -147,12 +147,14 @@ int run_cli(int argc, char** argv) {
   run_tool_cmd->add_option("SETUP", setup_path, "the setup file (.xml)")->required();
   run_tool_cmd->add_option("--out", rt.out_dir, "write every output into this folder instead of where the setup says");
   run_tool_cmd->add_option("--model", rt.model, "the model to use when the setup's <model_file/> is empty (or instead of it)");
-  run_tool_cmd->add_flag("--opensim-ipopt", rt.opensim_ipopt,
+  auto* opensim_flag = run_tool_cmd->add_flag("--opensim-ipopt", rt.opensim_ipopt,
                          "solve as OpenSim does, with its own Ipopt problem and settings (the default: static optimization "
                          "each frame, CMC's fast target each window; kept for earlier scripts)");
-  run_tool_cmd->add_flag("--exact-optimum", rt.exact_optimum,
-                         "static optimization's frames and CMC's fast target at their exact optimum instead of where "
-                         "OpenSim's Ipopt stops (OpenSim's results carry those stopping points)");
+  run_tool_cmd
+      ->add_flag("--exact-optimum", rt.exact_optimum,
+                 "static optimization's frames and CMC's fast target at their exact optimum instead of where "
+                 "OpenSim's Ipopt stops (OpenSim's results carry those stopping points)")
+      ->excludes(opensim_flag);
 
   // the batch service (DESIGN.md §4)
   std::string manifest_path, db_arg, shard_arg;

@@ -166,6 +166,13 @@ TEST(StaticOptimizationReference, RunToolSolvesAsOpenSimByDefault) {
   EXPECT_EQ((exact.data - optimum.activation.data).cwiseAbs().maxCoeff(), 0.0);
   // the two stop at different points
   EXPECT_GT((by_default.data - exact.data).cwiseAbs().maxCoeff(), 1e-6);
+  // and the command line takes one of the two flags: both are a usage error (exit code 2)
+  const fs::path log = tmp / "both.txt";
+  EXPECT_EQ(test::shell(std::string(COHORT_BINARY) + " run-tool " + setup + " --out " + (tmp / "both").string() +
+                        " --opensim-ipopt --exact-optimum > " + log.string() + " 2>&1"),
+            2)
+      << test::slurp(log);
+  EXPECT_NE(test::slurp(log).find("excludes"), std::string::npos) << test::slurp(log);
 }
 
 TEST(StaticOptimizationReference, Arm26Millard) {
