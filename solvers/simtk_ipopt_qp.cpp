@@ -17,8 +17,8 @@ using Status = SimTKIpoptQpResult::Status;
 
 constexpr double kEps = std::numeric_limits<double>::epsilon();
 
-// Ipopt 3.11.9's defaults on the path followed here (the option registrations of the files the
-// header names)
+// The defaults on the path followed here (the option registrations of the files the header
+// names; the same in the Ipopt Simbody bundles and in 3.11.9)
 constexpr double kBoundRelaxFactor = 1e-8;      // bound_relax_factor
 constexpr double kInfinity = 1e19;              // nlp_lower/upper_bound_inf
 constexpr double kBoundPush = 1e-2, kBoundFrac = 1e-2;  // bound_push, bound_frac (cold start)
@@ -92,7 +92,8 @@ struct Filter2 {
   void clear() { entries.clear(); }
 };
 
-struct Ipopt311 {
+// Ipopt's state along the path: the scaled problem, the iterate, the L-BFGS pairs, the filters
+struct IpoptPath {
   // the scaled problem: f_s = df Σ (q x² + l x), c_s = dc (b − A x), relaxed bounds on the
   // variables bi (each has two; the others none)
   int n = 0, m = 0, nb = 0;
@@ -378,7 +379,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   }
 
   if (bounded.empty()) return unsupported("no bounds");
-  Ipopt311 I;
+  IpoptPath I;
   I.n = n;
   I.m = m;
   I.bi = bounded;
