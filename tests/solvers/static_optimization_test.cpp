@@ -194,6 +194,15 @@ TEST(StaticOptimization, CentralPathGapIsBoundedByMuTimesTheBounds) {
   }
 }
 
+// OpenSim's Ipopt problem and settings as StaticOptimization sets them (tolerance 1e-4)
+StaticOptimizationOptions opensim_ipopt_options() {
+  StaticOptimizationOptions o;
+  o.method = StaticOptimizationOptions::Method::OpenSimIpopt;
+  o.tolerance = 1e-4;
+  o.max_iterations = 100;
+  return o;
+}
+
 TEST(StaticOptimization, OpenSimIpoptStopsNearTheOptimumNotOnIt) {
   // OpenSim's problem and settings (constraints in accelerations, tol 1e-4): the result meets
   // the constraints to 1e-4 in accelerations, keeps x1 inside its active bound, and its
@@ -205,10 +214,7 @@ TEST(StaticOptimization, OpenSimIpoptStopsNearTheOptimumNotOnIt) {
   P.lower = Eigen::Vector2d(0.4, 0);
   P.upper = Eigen::Vector2d(1, 1);
   P.mass = Eigen::MatrixXd::Constant(1, 1, 3.0);  // accelerations = (A x − b) / 3
-  StaticOptimizationOptions o;
-  o.method = StaticOptimizationOptions::Method::OpenSimIpopt;
-  o.tolerance = 1e-4;
-  o.max_iterations = 100;
+  const StaticOptimizationOptions o = opensim_ipopt_options();
   StaticOptimizationSolver s(o);
   const auto r = s.solve(P);
   ASSERT_TRUE(r.ok()) << r.message;
@@ -246,11 +252,7 @@ TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
     for (int i = 0; i < m; ++i)
       for (int j = 0; j < m; ++j) G(i, j) = u(rng);
     P.mass = G * G.transpose() + m * Eigen::MatrixXd::Identity(m, m);
-    StaticOptimizationOptions o;
-    o.method = StaticOptimizationOptions::Method::OpenSimIpopt;
-    o.tolerance = 1e-4;
-    o.max_iterations = 100;
-    StaticOptimizationSolver solver(o);
+    StaticOptimizationSolver solver(opensim_ipopt_options());
     const auto r = solver.solve(P);
     // the same problem, as the in-process path states it, by Ipopt itself
     const Eigen::LLT<Eigen::MatrixXd> llt(P.mass);
