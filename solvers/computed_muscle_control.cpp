@@ -278,9 +278,9 @@ bool dual_newton_qp(const Eigen::MatrixXd& A, const Eigen::VectorXd& b, const Ei
 // as in the Ipopt Simbody bundles (add_simtk_ipopt_options). Its loose optimum, not the exact
 // one, is what OpenSim's results carry: on arm26 its BICshort stays below the optimum until
 // 0.53 s, then catches up within a window, as the standard's does. Ipopt's iterations on this
-// quadratic program run in process (solvers/simtk_ipopt_qp.hpp, Debian's Ipopt 3.11.9 step for
-// step, to round-off); a window where they leave the path followed there goes to Ipopt itself,
-// opened with dlopen as static optimization opens it (solvers/ipopt_library.hpp).
+// quadratic program run in process (solvers/simtk_ipopt_qp.hpp: the Ipopt Simbody bundles step
+// for step, to round-off); a window where they leave the path followed there goes to Debian's
+// Ipopt itself, opened with dlopen as static optimization opens it (solvers/ipopt_library.hpp).
 
 struct Runner {
   const CmcProblem& P;
@@ -390,9 +390,8 @@ struct Runner {
     // Ipopt's iterations in process (simtk_ipopt_qp.hpp); Ipopt itself where they leave the
     // path followed there
     SimTKIpoptQpResult r = solve_simtk_ipopt_qp(qp, simtk, x, y, zl, zu);
-    if (r.status == SimTKIpoptQpResult::Status::Unsupported) {
+    if (r.status == SimTKIpoptQpResult::Status::Unsupported) {  // x, y, zl, zu as they were
       ++R.fast_target_by_ipopt;
-      x = f_prev.size() == n ? f_prev : Eigen::VectorXd::Zero(n);
       r = solve_simtk_qp_by_ipopt(qp, simtk, x, y, zl, zu);
     } else {
       ++R.fast_target_in_process;

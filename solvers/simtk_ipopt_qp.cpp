@@ -64,7 +64,8 @@ double frac_to_bound(const VectorXd& v, const VectorXd& delta, double tau) {
 
 // DefaultIterateInitializer::push_variables for variables with two finite bounds
 VectorXd push_variables(const VectorXd& x0, const VectorXd& lo, const VectorXd& hi, double push, double frac) {
-  VectorXd x = x0;  const double tiny = 100.0 * std::numeric_limits<double>::min();
+  VectorXd x = x0;
+  const double tiny = 100.0 * std::numeric_limits<double>::min();
   for (Eigen::Index i = 0; i < x.size(); ++i) {
     const double q = frac * (hi[i] - lo[i]) - tiny;
     const double pl = 1. / std::max(1. / (push * std::max(std::abs(lo[i]), 1.)), 1. / q);
@@ -147,12 +148,15 @@ struct IpoptPath {
     return (sl.cwiseProduct(zl).sum() + su.cwiseProduct(zu).sum()) / (2. * nb);
   }
 
-  double nlp_error(const VectorXd& gl, const VectorXd& cv, const VectorXd& sl, const VectorXd& su) const {
+  // IpoptCalculatedQuantities::curr_nlp_error (mu_target 0), or with the complementarity less
+  // μ curr_barrier_error
+  double nlp_error(const VectorXd& gl, const VectorXd& cv, const VectorXd& sl, const VectorXd& su,
+                   double mu_target = 0.) const {
     const double zsum = zl.lpNorm<1>() + zu.lpNorm<1>();
     const double s_c = std::max(kSMax, zsum / (2. * nb)) / kSMax;
     const double s_d = std::max(kSMax, (y.lpNorm<1>() + zsum) / (m + 2. * nb)) / kSMax;
-    const double compl_max = std::max(sl.cwiseProduct(zl).lpNorm<Eigen::Infinity>(),
-                                      su.cwiseProduct(zu).lpNorm<Eigen::Infinity>());
+    const double compl_max = std::max((sl.cwiseProduct(zl).array() - mu_target).abs().maxCoeff(),
+                                      (su.cwiseProduct(zu).array() - mu_target).abs().maxCoeff());
     double e = gl.lpNorm<Eigen::Infinity>() / s_d;
     e = std::max(e, cv.lpNorm<Eigen::Infinity>());
     return std::max(e, compl_max / s_c);
@@ -330,8 +334,9 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   }
   if (static_cast<int>(free_vars.size()) < n) {
     // TNLPAdapter's fixed_variable_treatment make_parameter: a variable with equal bounds is
-    // taken out (x = its bound, its bound multipliers 0); with no more free variables than
-    // constraints Ipopt relaxes the bounds instead
+    // taken out (x = its bound, its bound multipliers ∓1e19 as the Simbody bundle returns them;
+    // 3.11: 0); with no more free variables than constraints Ipopt gives up (3.11 relaxes the
+    // bounds)
     const int nf = static_cast<int>(free_vars.size());
     if (nf <= m) return unsupported("fixed variables leaving too few degrees of freedom");
     SimTKIpoptQp r;
@@ -362,13 +367,9 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     VectorXd yf = y_io;
     R = solve_simtk_ipopt_qp(r, s, xf, yf, zlf, zuf);
     if (R.status == Status::Unsupported) return R;
-    for (int i = 0; i < n; ++i) {
-      x_io[i] = p.lower[i];
-      if (zl_io.size() != n) zl_io.resize(n);
-      if (zu_io.size() != n) zu_io.resize(n);
-      zl_io[i] = -kInfinity;  // 3.2's TNLPAdapter::FinalizeSolution (3.11: 0)
-      zu_io[i] = kInfinity;
-    }
+    x_io = p.lower;
+    zl_io = VectorXd::Constant(n, -kInfinity);
+    zu_io = VectorXd::Constant(n, kInfinity);
     for (int k = 0; k < nf; ++k) {
       x_io[free_vars[k]] = xf[k];
       zl_io[free_vars[k]] = zlf[k];
@@ -388,13 +389,10 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   I.l = p.l;
   // GradientScaling at the starting point as given
   {
-    const double gmax = (2. * p.q.cwiseProduct(x_io) + p.l).lpNorm<Eigen::Infinity>();
-    I.df = gmax > s.max_gradient ? s.max_gradient / gmax : 1.;
-    I.dc = VectorXd::Ones(m);
-    VectorXd rowmax(m);
-    for (int i = 0; i < m; ++i) rowmax[i] = std::max(std::numeric_limits<double>::min(), p.A.row(i).lpNorm<Eigen::Infinity>());
-    if (rowmax.maxCoeff() > s.max_gradient)
-      for (int i = 0; i < m; ++i) I.dc[i] = rowmax[i] > s.max_gradient ? s.max_gradient / rowmax[i] : 1.;
+    I.df = simtk_objective_scaling((2. * p.q.cwiseProduct(x_io) + p.l).lpNorm<Eigen::Infinity>(), s.max_gradient);
+    // each constraint row alike, by its largest Jacobian entry
+    I.dc.resize(m);
+    for (int i = 0; i < m; ++i) I.dc[i] = simtk_objective_scaling(p.A.row(i).lpNorm<Eigen::Infinity>(), s.max_gradient);
   }
   I.J = -(I.dc.asDiagonal() * p.A);
   I.JJt.compute(I.J * I.J.transpose());
@@ -428,7 +426,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
   I.tau = 0.;
 
   // add_simtk_ipopt_options' mu_min (the floor of the Ipopt Simbody bundles)
-  const double mu_floor = std::min(s.tolerance, I.df * s.tolerance) / 11.;
+  const double mu_floor = simtk_mu_min(s.tolerance, I.df);
 
   for (int iter = 0;; ++iter) {
     const VectorXd sl = I.slack_l(I.x), su = I.slack_u(I.x);
@@ -474,17 +472,10 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
         I.free_mode = true;
         I.mu_filter.add(f_s, theta);
       } else {
-        // the barrier problem's error
-        const double zsum = I.zl.lpNorm<1>() + I.zu.lpNorm<1>();
-        const double s_c = std::max(kSMax, zsum / (2. * n)) / kSMax;
-        const double s_d = std::max(kSMax, (I.y.lpNorm<1>() + zsum) / (m + 2. * n)) / kSMax;
-        const double compl_mu = std::max((sl.cwiseProduct(I.zl).array() - I.mu).abs().maxCoeff(),
-                                         (su.cwiseProduct(I.zu).array() - I.mu).abs().maxCoeff());
-        const double barrier_err = std::max(std::max(gl.lpNorm<Eigen::Infinity>() / s_d, cv.lpNorm<Eigen::Infinity>()),
-                                            compl_mu / s_c);
-        if (barrier_err <= kBarrierTolFactor * I.mu) {
+        // the barrier problem solved well enough: μ decreases, down to its floor
+        if (I.nlp_error(gl, cv, sl, su, I.mu) <= kBarrierTolFactor * I.mu) {
           double new_mu = std::min(kMuLinearDecrease * I.mu, std::pow(I.mu, kMuSuperlinearPower));
-          new_mu = std::max(new_mu, std::min(I.df * s.tolerance, s.tolerance) / (kBarrierTolFactor + 1.));
+          new_mu = std::max(new_mu, mu_floor);
           I.tau = std::max(kTauMin, 1. - I.mu);
           I.mu = new_mu;
           mu_changed = true;
@@ -588,9 +579,9 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
       if (accept) break;
       if (slack_adjust) return unsupported("a slack below Ipopt's safeguard");
       // TrySecondOrderCorrection after the first trial point, if it did not reduce θ
-      if (alpha == alpha_max && ref_theta <= I.c(xt).lpNorm<1>()) {
+      if (double theta_trial = I.c(xt).lpNorm<1>(); alpha == alpha_max && ref_theta <= theta_trial) {
         VectorXd c_soc = cv;
-        double alpha_soc = alpha, theta_trial = I.c(xt).lpNorm<1>(), theta_soc_old = 0.;
+        double alpha_soc = alpha, theta_soc_old = 0.;
         for (int count = 0; count < kMaxSoc && (count == 0 || theta_trial <= kKappaSoc * theta_soc_old); ++count) {
           theta_soc_old = theta_trial;
           c_soc = alpha_soc * c_soc + I.c(xt);
@@ -641,9 +632,9 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
         if (compl_v.cwiseAbs().maxCoeff() <= kKappaSigma * mu_c && compl_v.minCoeff() >= 1. / kKappaSigma * mu_c) return;
         const VectorXd inv = sv.cwiseInverse();
         VectorXd step = kKappaSigma * mu_c * inv - z;
-        if (std::max(0., -step.minCoeff()) > 0.) z += step.cwiseMin(0.);
+        if (step.minCoeff() < 0.) z += step.cwiseMin(0.);
         step = 1. / kKappaSigma * mu_c * inv - z;
-        if (std::max(0., step.maxCoeff()) > 0.) z += step.cwiseMax(0.);
+        if (step.maxCoeff() > 0.) z += step.cwiseMax(0.);
       };
       correct(zlt, slt);
       correct(zut, sut);

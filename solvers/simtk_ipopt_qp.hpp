@@ -33,6 +33,8 @@
 // (Unsupported, with the reason) and the caller runs Debian's Ipopt itself.
 #include <Eigen/Dense>
 
+#include <algorithm>
+
 namespace cohort {
 
 /// SimTK::Optimizer's default constraintTolerance (Ipopt's constr_viol_tol and
@@ -55,6 +57,16 @@ struct SimTKIpoptSettings {
   /// from the second solve on: warm_start_init_point (the x and multipliers of the last solve)
   bool warm_start = false;
 };
+
+/// Ipopt's gradient-based objective scaling: df = max_gradient / g where the largest objective
+/// gradient g at the start exceeds max_gradient, else 1
+inline double simtk_objective_scaling(double start_gradient, double max_gradient) {
+  return start_gradient > max_gradient ? max_gradient / start_gradient : 1.0;
+}
+
+/// The barrier parameter's floor of the Ipopt Simbody bundles (mu_min not set):
+/// min(tol, df · compl_inf_tol) / (barrier_tol_factor + 1), barrier_tol_factor 10
+inline double simtk_mu_min(double tolerance, double df) { return std::min(tolerance, df * tolerance) / 11.; }
 
 /// min Σ q_i x_i² + l_i x_i  s.t.  b − A x = 0,  lower ≤ x ≤ upper: CMC's fast target in forces
 /// (q = 1/F², l the state tasks' gradient terms), as its Ipopt problem states it, or static

@@ -252,9 +252,7 @@ void add_simtk_ipopt_options(const IpoptLibrary& ip, IpoptProblem problem, const
   num("obj_scaling_factor", 1);
   num("nlp_scaling_max_gradient", s.max_gradient);
   // Ipopt 3.2.2's defaults (IpAdaptiveMuUpdate, IpWarmStartIterateInitializer, IpGradientScaling)
-  const double df = s.start_gradient > s.max_gradient ? s.max_gradient / s.start_gradient : 1.0;
-  constexpr double barrier_tol_factor = 10;  // the same default in both versions
-  num("mu_min", std::min(s.tolerance, df * s.tolerance) / (barrier_tol_factor + 1));
+  num("mu_min", simtk_mu_min(s.tolerance, simtk_objective_scaling(s.start_gradient, s.max_gradient)));
   if (s.warm_start) {
     str("warm_start_init_point", "yes");
     num("warm_start_bound_push", 1e-3);

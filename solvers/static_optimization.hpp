@@ -35,11 +35,12 @@
 // are newtons off the optimum (gait10dof18musc so_spring: the standard's objective exceeds the
 // optimum of the same problem in every frame, by 4.5e-5 to 3.6e-4, while meeting the
 // constraints to 1e-4 rad/s²). Two ways to land where OpenSim lands:
-// - Method::OpenSimIpopt: that very problem and those settings on Debian's Ipopt (3.11.9), μ's
-//   floor as in the Ipopt Simbody bundles (solvers/ipopt_library.hpp) — every OpenSim standard
-//   within its tolerances (so_spring 2.03 N over the whole setup);
-//   about 12 ms per frame, nearly all of it Ipopt's and MUMPS's set-up per solve (getrusage
-//   timers, option tables, MUMPS initialisation), 8 to 11 iterations.
+// - Method::OpenSimIpopt: that very problem and those settings, with the defaults of the Ipopt
+//   Simbody bundles — every OpenSim standard within its tolerances (so_spring 2.03 N over the
+//   whole setup), 8 to 11 iterations. With activation exponent 2 the frame is a quadratic
+//   program and Ipopt's iterations run in process (solvers/simtk_ipopt_qp.hpp; the same
+//   iterations and controls to round-off, tens of microseconds); otherwise Debian's Ipopt
+//   3.11.9 itself, about 12 ms per frame, nearly all of it its and MUMPS's set-up per solve.
 // - opensim_convergence_criterion > 0 (any method): the optimum moved to the central path at
 //   Ipopt's smallest barrier parameter, mu_min = min(tol, compl_inf_tol)/(barrier_tol_factor +
 //   1) = criterion / 11 (IpAdaptiveMuUpdate.cpp), by Newton's method on the barrier problem;

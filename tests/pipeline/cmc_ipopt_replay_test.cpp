@@ -89,12 +89,16 @@ TEST(SimTKIpoptQp, FollowsIpoptOnTheFastTargetsOfOpenSimsSetups) {
   REQUIRE_REFERENCE();
   const fs::path ref = test::reference_dir();
   Tally t;
-  compare(record(ref / "arm26_core_tests/cmc/arm26_Setup_CMC.xml", "qp_arm26", 0.65), t);
+  std::vector<SimTKIpoptQpCase> all = record(ref / "arm26_core_tests/cmc/arm26_Setup_CMC.xml", "qp_arm26", 0.65);
+  compare(all, t);
   const int arm26 = t.cases;
   EXPECT_EQ(t.same_iterations, arm26);  // arm26: every window
-  compare(record(ref / "gait10dof18musc_core_tests/cmc/gait10dof18musc_Setup_CMC.xml", "qp_gait_core", 0.75), t);
   const fs::path walk = ref / "gait10dof18musc_walk";
-  compare(record(walk / "walk_Setup_CMC.xml", "qp_walk", 0.9, (walk / "subject01.osim").string()), t);
+  for (auto&& more : {record(ref / "gait10dof18musc_core_tests/cmc/gait10dof18musc_Setup_CMC.xml", "qp_gait_core", 0.75),
+                      record(walk / "walk_Setup_CMC.xml", "qp_walk", 0.9, (walk / "subject01.osim").string())}) {
+    compare(more, t);
+    all.insert(all.end(), more.begin(), more.end());
+  }
   std::cout << "  " << t.cases << " fast targets (" << arm26 << " arm26), " << t.fixed << " with fixed forces; "
             << t.unsupported << " left to Ipopt; the same iterations in " << t.same_iterations << ", x within "
             << t.median() << " in the median there, " << t.worst_same << " at worst, " << t.worst << " in all; "
@@ -110,6 +114,25 @@ TEST(SimTKIpoptQp, FollowsIpoptOnTheFastTargetsOfOpenSimsSetups) {
   EXPECT_GT(t.fixed, 0);
   EXPECT_GT(t.backtracks, 0);
   EXPECT_GT(t.monotone, 0);
+
+  // the same problems with the reserves (the symmetric bounds) free, as static optimization's
+  // are: variables without bounds on the same path, the monotone mode among it
+  Tally f;
+  for (SimTKIpoptQpCase& c : all)
+    for (Eigen::Index j = 0; j < c.problem.lower.size(); ++j)
+      if (c.problem.lower[j] < 0 && c.problem.lower[j] == -c.problem.upper[j]) {
+        c.problem.lower[j] = -1e20;
+        c.problem.upper[j] = 1e20;
+      }
+  compare(all, f);
+  std::cout << "  reserves free: the same iterations in " << f.same_iterations << " of " << f.cases << ", x within "
+            << f.median() << " in the median there, " << f.worst_same << " at worst; " << f.monotone
+            << " monotone-mode iterations\n";
+  EXPECT_EQ(f.unsupported, 0);
+  EXPECT_GE(f.same_iterations, f.cases * 95 / 100);
+  EXPECT_LT(f.median(), 1e-8);
+  EXPECT_LT(f.worst, 1e-3);
+  EXPECT_GT(f.monotone, 0);
 }
 
 // Where the in-process iterations leave Ipopt's path they say so, and Ipopt itself solves the

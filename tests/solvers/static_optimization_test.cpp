@@ -243,7 +243,7 @@ TEST(StaticOptimization, OpenSimIpoptStopsNearTheOptimumNotOnIt) {
 TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-1, 1);
-  int same = 0, cases = 0;
+  int same = 0, cases = 0, monotone = 0;
   double worst = 0;
   for (int k = 0; k < 30; ++k) {
     const int m = 2 + k % 4, n = m + 4 + k % 7, reserves = m;
@@ -274,6 +274,7 @@ TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
       continue;
     }
     ++cases;
+    monotone += in_process.monotone_iterations;
     ASSERT_TRUE(r.ok()) << r.message;
     EXPECT_EQ((r.x - xc).lpNorm<Eigen::Infinity>(), 0) << k;  // the solver took the in-process path
     if (in_process.iterations != ipopt.iterations) continue;
@@ -281,7 +282,7 @@ TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
     worst = std::max(worst, (xc - x).lpNorm<Eigen::Infinity>() / (1 + x.lpNorm<Eigen::Infinity>()));
   }
   std::cout << "  " << cases << " of 30 frames in process, the same iterations as Ipopt in " << same
-            << ", controls within " << worst << "\n";
+            << ", controls within " << worst << "; " << monotone << " monotone-mode iterations\n";
   EXPECT_GE(cases, 27);
   EXPECT_GE(same, cases - 1);
   EXPECT_LT(worst, 1e-8);
