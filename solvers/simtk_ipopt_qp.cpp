@@ -103,6 +103,8 @@ struct IpoptPath {
   VectorXd dc;
   VectorXd q, l, b, xl, xu;  // xl, xu: of the bounded variables
   MatrixXd J;  // ∂c_s/∂x = −dc A
+  // the Simbody bundle's L-BFGS pair with its scaled Jacobian (SimTKIpoptSettings)
+  bool doubled_jacobian_term = false;
 
   // the iterate (zl, zu: of the bounded variables)
   VectorXd x, y, zl, zu;
@@ -258,8 +260,14 @@ struct IpoptPath {
       return rebuild_hessian();
     }
     const VectorXd s = x - last_x;
-    // the constraints are linear: J^T y_k − J_{k−1}^T y_k is exactly 0
-    const VectorXd yv = gf - last_gf;
+    // the constraints are linear: J^T y_k − J_{k−1}^T y_k is exactly 0, but where the bundle's
+    // scaled Jacobian ignores the − of the second term, it is 2 J^T y_k
+    VectorXd yv = gf - last_gf;
+    if (doubled_jacobian_term) {
+      const VectorXd Jty = J.transpose() * y;
+      yv += Jty;
+      yv += Jty;
+    }
     bool skip = s.lpNorm<Eigen::Infinity>() < 100. * kEps;
     if (!skip) {
       const double sTy = s.dot(yv);
@@ -279,30 +287,84 @@ struct IpoptPath {
     return true;
   }
 
-  // the primal-dual system's factorization at the current iterate: W + Σ and its Schur complement
-  Eigen::LLT<MatrixXd> M_llt, S_llt;
-  MatrixXd MinvJt;
+  // the primal-dual system's factorization at the current iterate, in the augmented form
+  // [W + Σ, Jᵀ; J, 0] that MUMPS factors. Its inertia is Ipopt's without a correction: the
+  // L-BFGS matrix takes only pairs with sᵀy > 0 and so is positive definite, Σ ≥ 0, and J has
+  // full rank (checked at the start). A dense LU of the whole system stays accurate where the
+  // L-BFGS matrix is ill-conditioned (the Bundle's 2 Jᵀy pairs make it so: eliminating W + Σ
+  // first, by a Cholesky factor and the Schur complement, then loses digits or a pivot's sign).
+  Eigen::PartialPivLU<MatrixXd> K_lu;
   bool factor(const VectorXd& sl, const VectorXd& su) {
-    MatrixXd M = B;  // its lower triangle
     const VectorXd sigma_x = zl.cwiseQuotient(sl) + zu.cwiseQuotient(su);
-    for (int k = 0; k < nb; ++k) M(bi[k], bi[k]) += sigma_x[k];
-    M_llt.compute(M);
-    if (M_llt.info() != Eigen::Success) return false;
-    MinvJt = M_llt.solve(J.transpose());
-    S_llt.compute(J * MinvJt);
-    return S_llt.info() == Eigen::Success;
+    MatrixXd K = MatrixXd::Zero(n + m, n + m);
+    K.topLeftCorner(n, n) = B.selfadjointView<Eigen::Lower>();
+    for (int k = 0; k < nb; ++k) K(bi[k], bi[k]) += sigma_x[k];
+    K.topRightCorner(n, m) = J.transpose();
+    K.bottomLeftCorner(m, n) = J;
+    K_lu.compute(K);
+    return K.allFinite();
   }
   // K [dx; dy; dzl; dzu] = [rx; rc; rzl; rzu] with Ipopt's K (PDFullSpaceSolver::SolveOnce)
-  void solve(const VectorXd& sl, const VectorXd& su, const VectorXd& rx, const VectorXd& rc, const VectorXd& rzl,
-             const VectorXd& rzu, VectorXd& dx, VectorXd& dy, VectorXd& dzl, VectorXd& dzu) const {
-    VectorXd r = rx;
-    r(bi) = r(bi) + rzl.cwiseQuotient(sl) - rzu.cwiseQuotient(su);
-    const VectorXd Minv_r = M_llt.solve(r);
-    dy = S_llt.solve(J * Minv_r - rc);
-    dx = Minv_r - MinvJt * dy;
+  void solve_once(const VectorXd& sl, const VectorXd& su, const VectorXd& rx, const VectorXd& rc, const VectorXd& rzl,
+                  const VectorXd& rzu, VectorXd& dx, VectorXd& dy, VectorXd& dzl, VectorXd& dzu) const {
+    VectorXd r(n + m);
+    r.head(n) = rx;
+    r(bi) += rzl.cwiseQuotient(sl) - rzu.cwiseQuotient(su);
+    r.tail(m) = rc;
+    const VectorXd v = K_lu.solve(r);
+    dx = v.head(n);
+    dy = v.tail(m);
     const VectorXd dxb = dx(bi);
     dzl = (rzl - zl.cwiseProduct(dxb)).cwiseQuotient(sl);
     dzu = (rzu + zu.cwiseProduct(dxb)).cwiseQuotient(su);
+  }
+  // PDFullSpaceSolver::Solve: the solve and its iterative refinement (at least
+  // min_refinement_steps 1, until the residual ratio is ≤ residual_ratio_max 1e-10, at most
+  // max_refinement_steps 10). Where a refinement step no longer improves the residual the
+  // better solution is kept: Ipopt would ask MUMPS for more accuracy there, and the LU here is
+  // at the limit of its precision.
+  void solve(const VectorXd& sl, const VectorXd& su, const VectorXd& rx, const VectorXd& rc, const VectorXd& rzl,
+             const VectorXd& rzu, VectorXd& dx, VectorXd& dy, VectorXd& dzl, VectorXd& dzu) const {
+    solve_once(sl, su, rx, rc, rzl, rzu, dx, dy, dzl, dzu);
+    const double nrm_rhs =
+        std::max({rx.lpNorm<Eigen::Infinity>(), rc.lpNorm<Eigen::Infinity>(), rzl.lpNorm<Eigen::Infinity>(),
+                  rzu.lpNorm<Eigen::Infinity>()});
+    VectorXd ex, ey, ezl, ezu, qx, qy, qzl, qzu;
+    // ComputeResiduals: K [dx; dy; dzl; dzu] − rhs, K the primal-dual system of solve_once
+    auto ratio = [&]() {
+      const VectorXd dxb = dx(bi);
+      ex = B.selfadjointView<Eigen::Lower>() * dx + J.transpose() * dy - rx;
+      ex(bi) += dzu - dzl;
+      ey = J * dx - rc;
+      ezl = zl.cwiseProduct(dxb) + sl.cwiseProduct(dzl) - rzl;
+      ezu = su.cwiseProduct(dzu) - zu.cwiseProduct(dxb) - rzu;
+      const double nrm_sol = std::max({dx.lpNorm<Eigen::Infinity>(), dy.lpNorm<Eigen::Infinity>(),
+                                       dzl.lpNorm<Eigen::Infinity>(), dzu.lpNorm<Eigen::Infinity>()});
+      const double nrm_resid = std::max({ex.lpNorm<Eigen::Infinity>(), ey.lpNorm<Eigen::Infinity>(),
+                                         ezl.lpNorm<Eigen::Infinity>(), ezu.lpNorm<Eigen::Infinity>()});
+      if (nrm_rhs + nrm_sol == 0.) return nrm_resid;
+      return nrm_resid / (std::min(nrm_sol, 1e6 * nrm_rhs) + nrm_rhs);  // ComputeResidualRatio
+    };
+    double r = ratio(), r_old = r;
+    for (int k = 0; k < 1 || r > 1e-10;) {
+      solve_once(sl, su, ex, ey, ezl, ezu, qx, qy, qzl, qzu);
+      dx -= qx;
+      dy -= qy;
+      dzl -= qzl;
+      dzu -= qzu;
+      r = ratio();
+      ++k;
+      if (k > 1 && (k > 10 || r > 0.999999999 * r_old)) {
+        if (r > r_old) {  // the step before was better
+          dx += qx;
+          dy += qy;
+          dzl += qzl;
+          dzu += qzu;
+        }
+        return;
+      }
+      r_old = r;
+    }
   }
 };
 
@@ -395,6 +457,8 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
     for (int i = 0; i < m; ++i) I.dc[i] = simtk_objective_scaling(p.A.row(i).lpNorm<Eigen::Infinity>(), s.max_gradient);
   }
   I.J = -(I.dc.asDiagonal() * p.A);
+  // Ipopt scales the constraints (a ScaledMatrix) where some row has an entry beyond max_gradient
+  I.doubled_jacobian_term = s.lbfgs_pair_as_simbody_bundle && (I.dc.array() < 1.).any();
   I.JJt.compute(I.J * I.J.transpose());
   if (I.JJt.info() != Eigen::Success) return unsupported("rank-deficient constraints");
   I.b = I.dc.cwiseProduct(p.b);
@@ -587,7 +651,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
           c_soc = alpha_soc * c_soc + I.c(xt);
           VectorXd sx, sy, szl, szu;
           I.solve(sl, su, -gl, -c_soc, rzl, rzu, sx, sy, szl, szu);
-          alpha_soc = std::min(frac_to_bound(sl, sx(I.bi), I.tau), frac_to_bound(su, -sx(I.bi), I.tau));
+                alpha_soc = std::min(frac_to_bound(sl, sx(I.bi), I.tau), frac_to_bound(su, -sx(I.bi), I.tau));
           xt = I.x + alpha_soc * sx;
           if (acceptable(xt, alpha_test)) {
             accept = true;

@@ -56,6 +56,13 @@ struct SimTKIpoptSettings {
   double start_gradient = 0;
   /// from the second solve on: warm_start_init_point (the x and multipliers of the last solve)
   bool warm_start = false;
+  /// The L-BFGS pair as the Simbody bundle forms it (true, what OpenSim runs) or as 3.11.9 does
+  /// (false, Debian's Ipopt). The bundle's ScaledMatrix::TransMultVectorImpl ignores α in
+  /// y ← α Mᵀx + β y (IpScaledMatrix.cpp; 3.11.9 has y.Axpy(alpha, …)), so where the
+  /// constraints are scaled (a Jacobian entry beyond max_gradient) the −J_{k−1}ᵀ y_k of
+  /// y_k = ∇L(x_k, y_k) − ∇L(x_{k−1}, y_k) is added: the pair is ∇f_k − ∇f_{k−1} + 2 J_sᵀ y_k
+  /// instead of ∇f_k − ∇f_{k−1} (the constraints being linear).
+  bool lbfgs_pair_as_simbody_bundle = true;
 };
 
 /// Ipopt's gradient-based objective scaling: df = max_gradient / g where the largest objective

@@ -44,12 +44,15 @@ struct Tally {
   }
 };
 
+// (with the L-BFGS pair as 3.11.9 forms it, as Debian's Ipopt does: SimTKIpoptSettings)
 void compare(const std::vector<SimTKIpoptQpCase>& cases, Tally& t) {
   for (const SimTKIpoptQpCase& c : cases) {
+    SimTKIpoptSettings settings = c.settings;
+    settings.lbfgs_pair_as_simbody_bundle = false;
     Eigen::VectorXd x = c.x, y = c.y, zl = c.z_lower, zu = c.z_upper;
-    const SimTKIpoptQpResult ours = solve_simtk_ipopt_qp(c.problem, c.settings, x, y, zl, zu);
+    const SimTKIpoptQpResult ours = solve_simtk_ipopt_qp(c.problem, settings, x, y, zl, zu);
     Eigen::VectorXd xi = c.x, yi = c.y, zli = c.z_lower, zui = c.z_upper;
-    const SimTKIpoptQpResult theirs = solve_simtk_qp_by_ipopt(c.problem, c.settings, xi, yi, zli, zui);
+    const SimTKIpoptQpResult theirs = solve_simtk_qp_by_ipopt(c.problem, settings, xi, yi, zli, zui);
     ++t.cases;
     if ((c.problem.lower.array() == c.problem.upper.array()).any()) ++t.fixed;
     if (ours.status == Status::Unsupported) {

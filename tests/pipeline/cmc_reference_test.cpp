@@ -549,10 +549,16 @@ double value_at_or_before(const Table& t, const std::string& label, double time)
 // gap is reported. Coordinates: worst 0.24° (ankle_angle_r). Those figures are the exact
 // optimum's (`--exact-optimum`, which check (2) is about: its force on the bound). By default
 // (OpenSim's Ipopt) the run parts from OpenSim's in the same place (0.9–1.0 s, the right
-// ankle's swing) and the same two activations end above 0.1 (tib_ant_l 0.184, tib_ant_r 0.108;
-// all others <= 0.088), coordinates within 0.20°. (Following Debian's Ipopt 3.11.9 instead of
-// the Ipopt Simbody bundles — chiefly a fixed force's multipliers returned as 0 instead of
-// ∓1e19 — six ended above 0.1, tib_ant_l 0.212 the worst.)
+// ankle's swing) and three activations end above 0.1 (tib_ant_r 0.183, soleus_r 0.132,
+// tib_ant_l 0.127; all others <= 0.10), coordinates within 0.29°. (Following Debian's Ipopt
+// 3.11.9 instead of the Ipopt Simbody bundles — chiefly a fixed force's multipliers returned as
+// 0 instead of ∓1e19 — six ended above 0.1, tib_ant_l 0.212 the worst; with the bundle's
+// multipliers but 3.11.9's L-BFGS pair, tib_ant_l 0.184 and tib_ant_r 0.108.) For scale:
+// OpenSim 4.6 itself, built from the same sources as the reference run and so reproducing it
+// to the last digit, ends this walk 0.198 (tib_ant_l) from its own reference when only its BLAS
+// is Debian's reference BLAS instead of ATLAS, 0.141 with integrator_error_tolerance 0.975e-5
+// and 0.184 with optimization_convergence_tolerance 0.975e-5 (BENCHMARKS.md): no other run,
+// OpenSim's included, can be held to 0.1 of it over the whole walk.
 TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "gait10dof18musc_walk";
@@ -596,7 +602,7 @@ TEST(CmcReference, Gait10dof18muscWholeWalkAgainstOpenSim46) {
     // the activations held at their measured figures (see above)
     const std::map<std::string, double> held =
         exact ? std::map<std::string, double>{{"tib_ant_l", 0.16}, {"tib_ant_r", 0.14}}
-              : std::map<std::string, double>{{"tib_ant_l", 0.19}, {"tib_ant_r", 0.11}};
+              : std::map<std::string, double>{{"tib_ant_r", 0.19}, {"soleus_r", 0.14}, {"tib_ant_l", 0.13}};
     const WalkCheck w = check_walk(sum, std46 / "walk_subject_states.sto", std46 / "walk_subject_Kinematics_q.sto", held);
     EXPECT_LE(w.worst_coordinate, 0.3);
   }
@@ -695,15 +701,22 @@ WalkWindows walk_window_by_window(bool exact_optimum) {
 // differences far below these (see the whole-walk test above: the same run with a root
 // tolerance of 3.9e-3 instead of 4e-3 differs from itself by activation RMS 0.22).
 // By default (OpenSim's Ipopt on the fast target, warm started from cohort's last window) the
-// muscle controls from OpenSim's states come within 0.0010 of OpenSim's in the median window,
-// 0.040 at worst (hamstrings_l at 1.18 s); the window ends, integrated with OpenSim's controls,
-// within 2e-5 rad, 0.003 rad/s, activation 8e-5 and fiber length 6e-5 (relative). The
+// muscle controls from OpenSim's states come within 0.0015 of OpenSim's in the median window,
+// 0.059 at worst (tib_ant_l at 1.20 s); the window ends, integrated with OpenSim's controls,
+// within 3e-5 rad, 0.004 rad/s, activation 9e-5 and fiber length 8e-5 (relative). The
 // in-process Ipopt iterations make these figures the same from run to run (Ipopt itself, with
-// MUMPS and ATLAS, moved them by up to 0.0005 with where its arrays lay in memory).
+// MUMPS and ATLAS, moved them by up to 0.0005 with where its arrays lay in memory). Given
+// OpenSim's own problem and warm start for a window (dumped from OpenSim 4.6's run of this
+// walk), the in-process Ipopt ends within 3e-8 of OpenSim's Ipopt in the median window
+// (BENCHMARKS.md); the figures here are larger because each window's warm start is cohort's own
+// last solution, and OpenSim's Ipopt, whose L-BFGS matrix its Simbody bundle makes
+// ill-conditioned (SimTKIpoptSettings::lbfgs_pair_as_simbody_bundle), stops where the last
+// digits of its start put it. (With 3.11.9's L-BFGS pair: 0.0010 in the median window, 0.040
+// at worst.)
 TEST(CmcReference, Gait10dof18muscWalkWindowByWindowAgainstOpenSim46) {
   REQUIRE_REFERENCE();
   if (!fs::exists(test::reference46_dir() / "gait10dof18musc_walk" / "cmc")) GTEST_SKIP() << "needs ../opensim46";
-  expect_below(walk_window_by_window(false), {0.0015, 0.06, 1e-4, 0.012, 2e-4, 2e-4});
+  expect_below(walk_window_by_window(false), {0.002, 0.07, 1e-4, 0.012, 2e-4, 2e-4});
 }
 
 // The same with `--exact-optimum`: the controls from OpenSim's states within 0.002 of OpenSim's

@@ -239,7 +239,9 @@ TEST(StaticOptimization, OpenSimIpoptStopsNearTheOptimumNotOnIt) {
 // Method::OpenSimIpopt with activation exponent 2 runs Ipopt's iterations in process
 // (simtk_ipopt_qp.hpp): on random frames with free reserves (unbounded controls) and a mass
 // matrix, the same iterations as Ipopt itself on OpenSim's problem (accelerations of unit
-// controls, from zero, nlp_scaling_max_gradient 1) and the same controls to round-off
+// controls, from zero, nlp_scaling_max_gradient 1) and the same controls to round-off. Debian's
+// Ipopt forms the L-BFGS pair as 3.11.9 does, so the in-process path is compared with it so set
+// (lbfgs_pair_as_simbody_bundle false); the solver itself runs the bundle's pair, as OpenSim.
 TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -265,7 +267,9 @@ TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
     s.tolerance = 1e-4;
     s.max_iterations = 100;
     s.max_gradient = 1;
-    Eigen::VectorXd x = Eigen::VectorXd::Zero(n), y, zl, zu, xc = x, yc, zlc, zuc;
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(n), y, zl, zu, xc = x, yc, zlc, zuc, xb = x, yb, zlb, zub;
+    const SimTKIpoptQpResult as_opensim = solve_simtk_ipopt_qp(qp, s, xb, yb, zlb, zub);
+    s.lbfgs_pair_as_simbody_bundle = false;
     const SimTKIpoptQpResult in_process = solve_simtk_ipopt_qp(qp, s, xc, yc, zlc, zuc);
     const SimTKIpoptQpResult ipopt = solve_simtk_qp_by_ipopt(qp, s, x, y, zl, zu);
     ASSERT_EQ(ipopt.status, SimTKIpoptQpResult::Status::Solved) << k;
@@ -276,7 +280,9 @@ TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
     ++cases;
     monotone += in_process.monotone_iterations;
     ASSERT_TRUE(r.ok()) << r.message;
-    EXPECT_EQ((r.x - xc).lpNorm<Eigen::Infinity>(), 0) << k;  // the solver took the in-process path
+    if (as_opensim.status != SimTKIpoptQpResult::Status::Unsupported) {
+      EXPECT_EQ((r.x - xb).lpNorm<Eigen::Infinity>(), 0) << k;  // the solver took the in-process path
+    }
     if (in_process.iterations != ipopt.iterations) continue;
     ++same;
     worst = std::max(worst, (xc - x).lpNorm<Eigen::Infinity>() / (1 + x.lpNorm<Eigen::Infinity>()));
