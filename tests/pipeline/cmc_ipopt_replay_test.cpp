@@ -108,8 +108,8 @@ TEST(SimTKIpoptQp, FollowsIpoptOnTheFastTargetsOfOpenSimsSetups) {
             << t.backtracks << " shortened steps, " << t.socs << " second-order corrections, " << t.monotone
             << " monotone-mode iterations\n";
   EXPECT_EQ(t.unsupported, 0);
-  EXPECT_GE(t.same_iterations, t.cases * 95 / 100);  // measured 75 of 76
-  EXPECT_LT(t.median(), 1e-8);                      // measured 5e-11
+  EXPECT_GE(t.same_iterations, t.cases * 95 / 100);  // measured 76 of 76
+  EXPECT_LT(t.median(), 1e-8);                      // measured 4e-11
   // round-off over the 30–35 iterations of some gait windows, most of them in the monotone mode
   EXPECT_LT(t.worst_same, 1e-3);  // measured 9e-5
   EXPECT_LT(t.worst, 1e-3);

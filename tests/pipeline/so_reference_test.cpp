@@ -125,7 +125,8 @@ TEST(StaticOptimizationReference, Arm26Thelen) {
   REQUIRE_REFERENCE();
   const fs::path dir = test::reference_dir() / "arm26_core_tests/so";
   const fs::path tmp = test::temp_dir("so_arm26");
-  // as OpenSim solves (0.42 N, 0.47 N; activations 0.00056, 0.0010) and by the fast path
+  // as OpenSim solves (0.016 N, 0.45 N; activations 3.4e-5, 0.0010; with Ipopt 3.11.9's L-BFGS
+  // pair instead of the Simbody bundle's 0.42 N, 0.47 N; 0.00056, 0.0010) and by the fast path
   // (0.91 N, 0.57 N); with -dL/dq over the wraps instead of OpenSim's force application
   // (path_tension_jacobian) they were 0.93 N, 1.81 N (0.0020, 0.0035) and 0.98 N, 1.75 N
   for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath})
@@ -188,11 +189,11 @@ TEST(StaticOptimizationReference, Arm26Millard) {
     check(std::string(name) + " Millard" + (how == SoSolve::CentralPath ? " (central path)" : ""), r,
           dir / ("std_Millard2012EquilibriumMuscle_" + std::string(name) + "_StaticOptimization_activation.sto"),
           dir / ("std_Millard2012EquilibriumMuscle_" + std::string(name) + "_StaticOptimization_force.sto"), 0.04,
-          // OpenSim's tolerance; cohort: 4.90 N on arm26 (BICshort), 3.28 N on arm26_bounds
+          // OpenSim's tolerance; cohort: 4.91 N on arm26 (BICshort), 3.29 N on arm26_bounds
           // (BIClong). The standards date from 2014 (the Thelen file read as a Millard muscle,
           // that version's Millard defaults): the differences are systematic over the motion
           // (BICshort 8 N below, BIClong 3 N above at 0.25 s, decaying to 0 by 0.65 s) where the
-          // Thelen standards of the same motion and paths are met to 0.42 N, a difference in
+          // Thelen standards of the same motion and paths are met to 0.016 N, a difference in
           // the Millard muscle, not the solver's or the paths'
           5.0);
   }
@@ -298,13 +299,16 @@ TEST(StaticOptimizationReference, Arm26ElbowFlexOpenSim46) {
               {{"model_file", (dir / "arm26.osim").string()},
                {"coordinates_file", (dir / "InverseKinematics/arm26_InverseKinematics.mot").string()}},
               tmp);
-  // OpenSim's 0.025, and the measured figures: 0.00069 as OpenSim solves, 0.0011 by the central
-  // path (BICshort). Both need OpenSim's force application over the wraps (path_tension_jacobian):
+  // OpenSim's 0.025, and the measured figures: 3e-9 as OpenSim solves (the 8 digits of its file;
+  // 0.00069 with Ipopt 3.11.9's L-BFGS pair instead of the Simbody bundle's, which
+  // SimTKIpoptSettings::lbfgs_pair_as_simbody_bundle follows), 0.0011 by the central path
+  // (BICshort). Both need OpenSim's force application over the wraps (path_tension_jacobian):
   // with -dL/dq they were 0.0023 and 0.0024 (BIClong), which 0.002 would not let pass.
   for (const SoSolve how : {SoSolve::OpenSimIpopt, SoSolve::CentralPath}) {
     const SoRun r = run(setup, tmp, nullptr, how);
     check(std::string("arm26_elbow_flex vs 4.6") + (how == SoSolve::CentralPath ? " (central path)" : ""), r,
-          test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto", {}, 0.002, 0);
+          test::reference46_dir() / "arm26_elbow_flex/so/arm26_StaticOptimization_activation.sto", {},
+          how == SoSolve::CentralPath ? 0.002 : 1e-6, 0);
   }
 }
 
