@@ -288,11 +288,12 @@ struct IpoptPath {
   }
 
   // the primal-dual system's factorization at the current iterate, in the augmented form
-  // [W + Σ, Jᵀ; J, 0] that MUMPS factors. Its inertia is Ipopt's without a correction: the
-  // L-BFGS matrix takes only pairs with sᵀy > 0 and so is positive definite, Σ ≥ 0, and J has
-  // full rank (checked at the start). A dense LU of the whole system stays accurate where the
-  // L-BFGS matrix is ill-conditioned (the Bundle's 2 Jᵀy pairs make it so: eliminating W + Σ
-  // first, by a Cholesky factor and the Schur complement, then loses digits or a pivot's sign).
+  // [W + Σ, Jᵀ; J, 0] that the bundle's LAPACK solver factors. Its inertia is Ipopt's without a
+  // correction: the L-BFGS matrix takes only pairs with sᵀy > 0 and so is positive definite,
+  // Σ ≥ 0, and J has full rank (checked at the start). A dense LU of the whole system stays
+  // accurate where the L-BFGS matrix is ill-conditioned (the bundle's 2 Jᵀy pairs make it so:
+  // eliminating W + Σ first, by a Cholesky factor and the Schur complement, loses digits there
+  // and, in rounding, a pivot's sign).
   Eigen::PartialPivLU<MatrixXd> K_lu;
   bool factor(const VectorXd& sl, const VectorXd& su) {
     const VectorXd sigma_x = zl.cwiseQuotient(sl) + zu.cwiseQuotient(su);
@@ -321,8 +322,8 @@ struct IpoptPath {
   // PDFullSpaceSolver::Solve: the solve and its iterative refinement (at least
   // min_refinement_steps 1, until the residual ratio is ≤ residual_ratio_max 1e-10, at most
   // max_refinement_steps 10). Where a refinement step no longer improves the residual the
-  // better solution is kept: Ipopt would ask MUMPS for more accuracy there, and the LU here is
-  // at the limit of its precision.
+  // better solution is kept: Ipopt would ask its linear solver for more accuracy there, and the
+  // LU here is at the limit of its precision.
   void solve(const VectorXd& sl, const VectorXd& su, const VectorXd& rx, const VectorXd& rc, const VectorXd& rzl,
              const VectorXd& rzu, VectorXd& dx, VectorXd& dy, VectorXd& dzl, VectorXd& dzu) const {
     solve_once(sl, su, rx, rc, rzl, rzu, dx, dy, dzl, dzu);
@@ -558,7 +559,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
         mu_changed = true;
       }
     }
-    if (!I.factor(sl, su)) return unsupported("a system whose inertia Ipopt would correct");
+    if (!I.factor(sl, su)) return unsupported("a primal-dual system that is not finite");
     if (I.free_mode) {
       I.tau = std::max(kTauMin, 1. - err);
       I.mu = std::min(std::max(I.quality_function_mu(sl, su, gl, cv, avrg, mu_floor), mu_floor), I.mu_max);
@@ -651,7 +652,7 @@ SimTKIpoptQpResult solve_simtk_ipopt_qp(const SimTKIpoptQp& p, const SimTKIpoptS
           c_soc = alpha_soc * c_soc + I.c(xt);
           VectorXd sx, sy, szl, szu;
           I.solve(sl, su, -gl, -c_soc, rzl, rzu, sx, sy, szl, szu);
-                alpha_soc = std::min(frac_to_bound(sl, sx(I.bi), I.tau), frac_to_bound(su, -sx(I.bi), I.tau));
+          alpha_soc = std::min(frac_to_bound(sl, sx(I.bi), I.tau), frac_to_bound(su, -sx(I.bi), I.tau));
           xt = I.x + alpha_soc * sx;
           if (acceptable(xt, alpha_test)) {
             accept = true;

@@ -17,19 +17,22 @@
 // obj-constr-filter (free and monotone modes), QualityFunctionMuOracle (2-norm², golden
 // section), BacktrackingLineSearch with FilterLSAcceptor (backtracking, second-order
 // corrections), IpoptAlgorithm::AcceptTrialPoint's bound multiplier correction,
-// OptimalityErrorConvergenceCheck. The primal-dual systems are solved exactly (Cholesky of
-// W + Σ and of its Schur complement), where the bundled Ipopt uses LAPACK's LU and Debian's
-// MUMPS, each with iterative refinement: the iterates agree to round-off.
+// OptimalityErrorConvergenceCheck. The primal-dual systems are solved as the bundled Ipopt
+// solves them, the augmented system whole by an LU with partial pivoting (its LAPACK solver;
+// Debian's uses MUMPS), with PDFullSpaceSolver's iterative refinement.
 //
 // On this path the bundled Ipopt and Debian's 3.11.9 differ only where noted here: a fixed
 // variable's bound multipliers are returned as ∓1e19 (3.11.9: 0; CMC warm starts the next
 // window from them, so a force fixed in one window starts the next with z_U = 1e6), the
 // iteration limit is tested before convergence, a tiny step needs no feasibility, x is not
-// clipped into its bounds before the push, the gradient scaling has no 1e-8 floor.
+// clipped into its bounds before the push, the gradient scaling has no 1e-8 floor, and the
+// L-BFGS pair of scaled constraints carries 2 Jᵀy (SimTKIpoptSettings::
+// lbfgs_pair_as_simbody_bundle; found by replaying problems dumped from OpenSim 4.6's own
+// Ipopt, whose solutions this path then reproduces to 3e-8 in the median window, BENCHMARKS.md).
 //
 // Where Ipopt would leave that path — a variable with one bound, a square problem or one
 // with too few free variables, the restoration phase, the watchdog, a tiny step, a slack that
-// needs Ipopt's safeguard, a system whose inertia would need correcting — the result says so
+// needs Ipopt's safeguard, a primal-dual system that is not finite — the result says so
 // (Unsupported, with the reason) and the caller runs Debian's Ipopt itself.
 #include <Eigen/Dense>
 
