@@ -288,8 +288,8 @@ struct IpoptPath {
   }
 
   // the primal-dual system's factorization at the current iterate, in the augmented form
-  // [W + Σ, Jᵀ; J, 0] that the bundle's LAPACK solver factors. Its inertia is Ipopt's without a
-  // correction: the L-BFGS matrix takes only pairs with sᵀy > 0 and so is positive definite,
+  // [W + Σ, Jᵀ; J, 0] (the header says how the bundle factors it). Its inertia is Ipopt's without
+  // a correction: the L-BFGS matrix takes only pairs with sᵀy > 0 and so is positive definite,
   // Σ ≥ 0, and J has full rank (checked at the start). A dense LU of the whole system stays
   // accurate where the L-BFGS matrix is ill-conditioned (the bundle's 2 Jᵀy pairs make it so:
   // eliminating W + Σ first, by a Cholesky factor and the Schur complement, loses digits there

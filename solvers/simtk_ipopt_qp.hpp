@@ -17,9 +17,13 @@
 // obj-constr-filter (free and monotone modes), QualityFunctionMuOracle (2-norm², golden
 // section), BacktrackingLineSearch with FilterLSAcceptor (backtracking, second-order
 // corrections), IpoptAlgorithm::AcceptTrialPoint's bound multiplier correction,
-// OptimalityErrorConvergenceCheck. The primal-dual systems are solved as the bundled Ipopt
-// solves them, the augmented system whole by an LU with partial pivoting (its LAPACK solver;
-// Debian's uses MUMPS), with PDFullSpaceSolver's iterative refinement.
+// OptimalityErrorConvergenceCheck. The primal-dual systems are solved whole, [W + Σ, Jᵀ; J, 0]
+// by an LU with partial pivoting, with PDFullSpaceSolver's iterative refinement. The bundled
+// Ipopt factors that system with W's L-BFGS part left out (LAPACK: DSYEV for its inertia,
+// DGETRF; Debian's uses MUMPS) and adds the part by LowRankAugSystemSolver's Woodbury formula;
+// where that formula's small Cholesky factor fails it corrects the inertia (δ_x), which is not
+// followed here: no window of OpenSim's walk does so, 3 of the 84 so_spring SO frames do, and
+// the in-process path then goes its own way (there, into the restoration phase: Debian's Ipopt).
 //
 // On this path the bundled Ipopt and Debian's 3.11.9 differ only where noted here: a fixed
 // variable's bound multipliers are returned as ∓1e19 (3.11.9: 0; CMC warm starts the next
