@@ -23,7 +23,7 @@ enum class SoSolve {
   /// OpenSim's own Ipopt problem and settings (Method::OpenSimIpopt) under the setup's
   /// optimizer_convergence_criterion: OpenSim's results within its regression tolerances on
   /// every standard. With activation exponent 2 Ipopt's iterations run in process
-  /// (solvers/simtk_ipopt_qp.hpp; tens of microseconds per frame), else Ipopt itself (about
+  /// (solvers/simtk_ipopt_qp.hpp; tens to hundreds of microseconds per frame), else Ipopt itself (about
   /// 10 ms per frame). `cohort run-tool` and the trial chain (whose files must equal run-tool's on
   /// the setup they leave); a criterion of 0 means the exact optimum.
   OpenSimIpopt,

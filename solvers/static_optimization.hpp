@@ -37,9 +37,10 @@
 // constraints to 1e-4 rad/s²). Two ways to land where OpenSim lands:
 // - Method::OpenSimIpopt: that very problem and those settings, with the defaults of the Ipopt
 //   Simbody bundles — every OpenSim standard within its tolerances (so_spring 2.35 N over the
-//   whole setup; OpenSim 4.6's elbow-flex activations to 3e-9), up to 43 iterations. With activation exponent 2 the frame is a quadratic
-//   program and Ipopt's iterations run in process (solvers/simtk_ipopt_qp.hpp; the same
-//   iterations and controls to round-off, tens of microseconds); otherwise Debian's Ipopt
+//   whole setup; OpenSim 4.6's elbow-flex activations to 3e-9), up to 43 iterations. With
+//   activation exponent 2 the frame is a quadratic program and Ipopt's iterations run in process
+//   (solvers/simtk_ipopt_qp.hpp; the same iterations and controls to round-off, tens to hundreds
+//   of microseconds); otherwise Debian's Ipopt
 //   3.11.9 itself, about 12 ms per frame, nearly all of it its and MUMPS's set-up per solve.
 // - opensim_convergence_criterion > 0 (any method): the optimum moved to the central path at
 //   Ipopt's smallest barrier parameter, mu_min = min(tol, compl_inf_tol)/(barrier_tol_factor +

@@ -111,7 +111,7 @@ TEST(SimTKIpoptQp, FollowsIpoptOnTheFastTargetsOfOpenSimsSetups) {
   EXPECT_GE(t.same_iterations, t.cases * 95 / 100);  // measured 76 of 76
   EXPECT_LT(t.median(), 1e-8);                      // measured 4e-11
   // round-off over the 30–35 iterations of some gait windows, most of them in the monotone mode
-  EXPECT_LT(t.worst_same, 1e-3);  // measured 9e-5
+  EXPECT_LT(t.worst_same, 1e-3);  // measured 2.3e-5
   EXPECT_LT(t.worst, 1e-3);
   // the branches these problems take, beyond a full step in the free μ mode
   EXPECT_GT(t.fixed, 0);

@@ -280,9 +280,8 @@ TEST(StaticOptimization, OpenSimIpoptInProcessFollowsIpopt) {
     ++cases;
     monotone += in_process.monotone_iterations;
     ASSERT_TRUE(r.ok()) << r.message;
-    if (as_opensim.status != SimTKIpoptQpResult::Status::Unsupported) {
-      EXPECT_EQ((r.x - xb).lpNorm<Eigen::Infinity>(), 0) << k;  // the solver took the in-process path
-    }
+    EXPECT_NE(as_opensim.status, SimTKIpoptQpResult::Status::Unsupported) << k << ": " << as_opensim.why;
+    EXPECT_EQ((r.x - xb).lpNorm<Eigen::Infinity>(), 0) << k;  // the solver took the in-process path
     if (in_process.iterations != ipopt.iterations) continue;
     ++same;
     worst = std::max(worst, (xc - x).lpNorm<Eigen::Infinity>() / (1 + x.lpNorm<Eigen::Infinity>()));
